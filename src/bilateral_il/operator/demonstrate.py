@@ -1,0 +1,71 @@
+"""A demonstration: the scripted operator writes or wipes on the leader while the 4ch law drives the follower."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control import Gains
+from ..sim import Rig, SceneConfig, inverse
+from ..sim.recording import Recording
+from ..sim.scene import BOARD_CENTER_M
+from .hand import ScriptedOperator
+from .plan import OperatorConfig, board_frame, paper_frame, stroke_plan, wiping_strokes, writing_letters
+from .style import OperatorStyle
+
+WIPE_PRESS_N = 1.0  # spec §8.2 wants a mean normal force in 0.5-3 N
+WIPE_OVERSHOOT_M = 0.002
+
+
+@dataclass(frozen=True)
+class Task:
+    """A writing or wiping task at one condition."""
+
+    kind: str
+    """"write" or "wipe"."""
+    text: str = "B"
+    repetitions: int = 1
+    paper_height_mm: float | None = None
+    tilt_deg: float | None = None
+
+    def __post_init__(self):
+        if self.kind not in ("write", "wipe"):
+            raise ValueError(f"task must be 'write' or 'wipe', got {self.kind!r}")
+
+    @property
+    def scene(self) -> SceneConfig:
+        if self.kind == "write":
+            return SceneConfig(paper_height_mm=self.paper_height_mm)
+        return SceneConfig(tilt_deg=self.tilt_deg)
+
+
+def make_operator(task: Task, leader_offset_m: np.ndarray, style: OperatorStyle = OperatorStyle(),
+                  rng: np.random.Generator | None = None) -> tuple[ScriptedOperator, list[np.ndarray]]:
+    """The scripted operator for a task and its template strokes in surface coordinates (u, v) [m]."""
+    if task.kind == "write":
+        cfg, frame = OperatorConfig(), paper_frame()
+        strokes = [s for _, letter in writing_letters(task.text, task.repetitions, style) for s in letter]
+        plan = stroke_plan(strokes, cfg, style)
+    else:
+        cfg = OperatorConfig(press_force_n=WIPE_PRESS_N, overshoot_m=WIPE_OVERSHOOT_M, hover_w_m=0.02,
+                             stroke_speed_m_s=0.04)
+        frame = board_frame(BOARD_CENTER_M, task.tilt_deg)
+        strokes, pieces = wiping_strokes(task.repetitions, style)
+        plan = stroke_plan(strokes, cfg, style, pieces)
+    return ScriptedOperator(plan, frame, leader_offset_m, cfg, style, rng), strokes
+
+
+def demonstrate(task: Task, gains: Gains, style: OperatorStyle = OperatorStyle(), rng: np.random.Generator | None = None,
+                max_seconds: float | None = None, sensor_noise_rad: float = 0.0) -> tuple[dict, ScriptedOperator, list]:
+    """Run one demonstration to the end of the operator's plan (or max_seconds); returns the recorded arrays."""
+    rig = Rig(task.scene, gains, "bilateral", sensor_noise_rad=sensor_noise_rad, rng=rng)
+    operator, strokes = make_operator(task, rig.leader_offset_m, style, rng)
+    q0 = inverse(operator.start_position_m)
+    rig.reset(q0)
+    limit = operator.max_steps if max_seconds is None else min(operator.max_steps, int(round(max_seconds * 1000)))
+    rec = Recording(limit)
+    while rec.steps < limit and not operator.done:
+        rig.tick(operator)
+        rec.record(rig, operator.phase, operator.stroke)
+    return rec.arrays(), operator, strokes

@@ -1,0 +1,33 @@
+"""Closed-form kinematics of the simulated Touch-class arm (tip site in the arm's own base frame, world axes)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scene import FOREARM_M, JOINT_RANGE_RAD, SHOULDER_HEIGHT_M, TOOL_TIP_M, UPPER_ARM_M
+
+_L2 = FOREARM_M + TOOL_TIP_M  # elbow to tool tip: the tool is welded in line with the forearm
+
+
+def forward(q: np.ndarray) -> np.ndarray:
+    """Tip position (3,) for joint angles q = (yaw, shoulder, elbow) [rad]."""
+    t1, t2, t3 = q
+    r = UPPER_ARM_M * np.cos(t2) + _L2 * np.cos(t2 + t3)
+    z = SHOULDER_HEIGHT_M - UPPER_ARM_M * np.sin(t2) - _L2 * np.sin(t2 + t3)
+    return np.array([r * np.cos(t1), r * np.sin(t1), z])
+
+
+def inverse(p: np.ndarray) -> np.ndarray:
+    """Joint angles for a tip position (elbow-down branch, θ3 > 0); ValueError where the arm cannot reach."""
+    x, y, z = p
+    r, dz = np.hypot(x, y), SHOULDER_HEIGHT_M - z
+    c3 = (r * r + dz * dz - UPPER_ARM_M**2 - _L2**2) / (2 * UPPER_ARM_M * _L2)
+    if not -1.0 <= c3 <= 1.0:
+        raise ValueError(f"tip position {np.round(p, 4).tolist()} m is out of the arm's reach")
+    t3 = np.arccos(c3)
+    t2 = np.arctan2(dz, r) - np.arctan2(_L2 * np.sin(t3), UPPER_ARM_M + _L2 * np.cos(t3))
+    q = np.array([np.arctan2(y, x), t2, t3])
+    if np.any(q < JOINT_RANGE_RAD[:, 0]) or np.any(q > JOINT_RANGE_RAD[:, 1]):
+        raise ValueError(f"tip position {np.round(p, 4).tolist()} m needs joint angles {np.round(q, 3).tolist()} rad "
+                         f"outside the joint ranges {JOINT_RANGE_RAD.tolist()}")
+    return q

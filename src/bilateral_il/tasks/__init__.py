@@ -1,0 +1,8 @@
+"""tasks: conditions, reference strokes and the automatic success judges."""
+
+from .ink import BOUNCE_GAP_S, BOUNCE_MAX_S, INK_FORCE_N, contact_runs
+from .shape import best_translation, frechet, hausdorff, resample
+from .writing import HAUSDORFF_MAX_MM, LetterJudgement, judge_letters
+
+__all__ = ["BOUNCE_GAP_S", "BOUNCE_MAX_S", "HAUSDORFF_MAX_MM", "INK_FORCE_N", "LetterJudgement", "best_translation",
+           "contact_runs", "frechet", "hausdorff", "judge_letters", "resample"]

@@ -1,0 +1,76 @@
+"""Judging written letters from the follower's ink trace (spec-bilateral-sim §8.1).
+
+Letters are judged in the order they were written: the pen-down segments are dealt out to the template letters in
+time order, each letter taking as many segments as it has strokes, so a letter written five times is judged five
+times. Shape is compared after the best translation of each letter, and the offset is reported on its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .ink import contact_runs
+from ..operator.font import path_length
+from .shape import best_translation, frechet, hausdorff, resample
+
+HAUSDORFF_MAX_MM = 3.0
+"""Shape tolerance after the best translation: the spec's example for 2-3 cm letters (§8.1 point 4); a missing bump
+of a 30 mm B moves the ink at least 7 mm from the template, a broken or shortened stroke several mm."""
+STROKE_LENGTH_TOLERANCE = 0.2
+"""Each pen-down segment's ink length within ±20 % of its template stroke (spec §8.1 point 3): a stroke broken in
+two leaves pieces far shorter than the stroke, a missing bump a segment far shorter than the letter's."""
+SAMPLE_STEP_M = 0.0005
+
+
+@dataclass
+class LetterJudgement:
+    letter: str
+    index: int
+    segments: int
+    expected_segments: int
+    length_ratios: list[float] = field(default_factory=list)
+    hausdorff_mm: float = float("nan")
+    frechet_mm: float = float("nan")
+    offset_mm: tuple[float, float] = (float("nan"), float("nan"))
+    success: bool = False
+    reasons: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def judge_letters(ink_uv: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
+                  dt_s: float = 1e-3) -> list[LetterJudgement]:
+    """ink_uv (T, 2): the follower's tip on the surface [m]; letters: (character, template strokes in m) in order."""
+    runs = contact_runs(normal_force_n, dt_s)
+    out, next_run = [], 0
+    for index, (char, strokes) in enumerate(letters):
+        mine = runs[next_run:next_run + len(strokes)]
+        next_run += len(strokes)
+        j = LetterJudgement(char, index, len(mine), len(strokes))
+        if len(mine) != len(strokes):
+            j.reasons.append(f"{len(mine)} pen-down segments where the letter has {len(strokes)} strokes")
+        if mine:
+            pieces = [resample(ink_uv[a:b], SAMPLE_STEP_M) for a, b in mine]
+            template = np.concatenate([resample(s, SAMPLE_STEP_M) for s in strokes])
+            offset, _ = best_translation(np.concatenate(pieces), template)
+            j.offset_mm = tuple(float(x) for x in -offset * 1000)
+            shifted = [p + offset for p in pieces]
+            j.hausdorff_mm = 1000 * hausdorff(np.concatenate(shifted), template)
+            for k, (piece, stroke) in enumerate(zip(pieces, strokes)):
+                ratio = path_length(piece) / path_length(stroke)
+                j.length_ratios.append(round(ratio, 3))
+                if abs(ratio - 1) > STROKE_LENGTH_TOLERANCE:
+                    j.reasons.append(f"stroke {k + 1}: ink length {100 * ratio:.0f} % of the template's")
+            if len(mine) == len(strokes):
+                j.frechet_mm = 1000 * max(frechet(resample(p, 0.001), resample(s, 0.001)) for p, s in zip(shifted, strokes))
+            if j.hausdorff_mm > HAUSDORFF_MAX_MM:
+                j.reasons.append(f"Hausdorff {j.hausdorff_mm:.2f} mm after translation > {HAUSDORFF_MAX_MM} mm")
+        j.success = not j.reasons
+        out.append(j)
+    if next_run < len(runs):
+        out[-1].reasons.append(f"{len(runs) - next_run} extra pen-down segments after the last letter")
+        out[-1].success = False
+    return out
