@@ -25,9 +25,16 @@ TILT_RANGE_DEG = (-25.0, 25.0)
 BOARD_CENTER_M = np.array([0.17, 0.0, 0.045])
 PAD_STIFFNESS_N_PER_M = 3000.0
 PAD_DAMPING_NS_PER_M = 20.0
+# The board's compliance along its normal stands for the eraser's felt (and the board's mount). Together with a
+# contact time constant of 20 ms it keeps a sliding tool from hopping: with 4 ms and a rigid board a pen lost
+# contact on 1.4 % and an eraser (μ 0.8) on 5-9 % of its sliding ticks, from stick-slip.
+BOARD_STIFFNESS_N_PER_M = 2000.0
+BOARD_DAMPING_NS_PER_M = 20.0
+SURFACE_SOLREF = "0.02 1"
 PEN_FRICTION = 0.3
 ERASER_FRICTION = 0.8
 ERASER_HALF_M = np.array([0.012, 0.010, 0.020])  # 24 x 20 x 40 mm box
+ERASER_PAD_M = 0.004  # felt pad half-thickness
 ERASER_FACE_TILT_DEG = 10.0  # mid of the trained tilts 0-20 deg: at most 10 deg off flat, an edge contact
 
 
@@ -106,13 +113,18 @@ def _tool_xml(tool: str, mu: float = 1.0) -> str:
         return (f'<geom type="capsule" fromto="0 0 0 {TOOL_TIP_M - 0.002} 0 0" size="0.003" mass="0.007" rgba=".1 .1 .1 1"/>'
                 f'<geom name="tool" type="sphere" pos="{TOOL_TIP_M - 0.001} 0 0" size="0.001" mass="0.001"'
                 f' rgba=".1 .1 .1 1" contype="1" condim="3" friction="{mu} 0.005 0.0001"/>')
-    # Long axis along the forearm, pitched so that at the start pose the face lies flat on a board tilted by
-    # ERASER_FACE_TILT_DEG; the face's centre is the tip site.
+    # The eraser block's long axis runs along the forearm, pitched so that at the start pose its face lies flat on a
+    # board tilted by ERASER_FACE_TILT_DEG. It touches through a flat ellipsoid under that face (36 mm radius of
+    # curvature): a felt pad that rocks onto the board at any tilt instead of jamming on a box edge.
     hx, hy, hz = ERASER_HALF_M
     pitch = np.pi / 2 - np.deg2rad(ERASER_FACE_TILT_DEG) - (START_POSE_RAD[1] + START_POSE_RAD[2])
-    cx, cz = TOOL_TIP_M - hz * np.cos(pitch), hz * np.sin(pitch)
-    return (f'<geom name="tool" type="box" size="{hz} {hy} {hx}" pos="{cx} 0 {cz}" euler="0 {pitch} 0" mass="0.01"'
-            f' rgba=".9 .9 .2 1" contype="1" condim="3" friction="{mu} 0.005 0.0001"/>')
+    axis = np.array([np.cos(pitch), 0.0, np.sin(pitch)])  # the block's axis in the tool frame
+    tip = np.array([TOOL_TIP_M, 0.0, 0.0])
+    block, pad = tip - (hz + ERASER_PAD_M) * axis, tip - ERASER_PAD_M * axis
+    return (f'<geom type="box" size="{hz} {hy} {hx}" pos="{block[0]} 0 {block[2]}" euler="0 {pitch} 0" mass="0.009"'
+            ' rgba=".9 .9 .2 1"/>'
+            f'<geom name="tool" type="ellipsoid" size="{ERASER_PAD_M} {hy} {hx}" pos="{pad[0]} 0 {pad[2]}"'
+            f' euler="0 {pitch} 0" mass="0.001" rgba=".3 .3 .9 1" contype="1" condim="3" friction="{mu} 0.005 0.0001"/>')
 
 
 def build_mjcf(cfg: SceneConfig, with_leader: bool = True) -> str:
@@ -129,13 +141,15 @@ def build_mjcf(cfg: SceneConfig, with_leader: bool = True) -> str:
       <joint name="paper_slide" type="slide" axis="0 0 1" stiffness="{cfg.pad_stiffness_n_per_m}"
              damping="{PAD_DAMPING_NS_PER_M}" range="-0.01 0.01" limited="true"/>
       <geom name="paper" type="box" size="0.08 0.08 0.002" pos="0 0 -0.002" mass="0.02" rgba="1 1 1 1"
-            conaffinity="1" friction="{mu} 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+            conaffinity="1" friction="{mu} 0.005 0.0001" solref="{SURFACE_SOLREF}" solimp="0.95 0.99 0.001"/>
     </body>"""
     else:
         surface = f"""
-    <body name="board" pos="{BOARD_CENTER_M[0]} {BOARD_CENTER_M[1]} {BOARD_CENTER_M[2]}" euler="0 {-cfg.tilt_deg} 0">
-      <geom name="board" type="box" size="0.1 0.1 0.005" pos="0 0 -0.005" rgba=".95 .95 .95 1"
-            conaffinity="1" friction="{mu} 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+    <body name="board" pos="{BOARD_CENTER_M[0]} {BOARD_CENTER_M[1]} {BOARD_CENTER_M[2]}" euler="0 {-np.deg2rad(cfg.tilt_deg)} 0">
+      <joint name="board_slide" type="slide" axis="0 0 1" stiffness="{BOARD_STIFFNESS_N_PER_M}"
+             damping="{BOARD_DAMPING_NS_PER_M}" range="-0.01 0.01"/>
+      <geom name="board" type="box" mass="0.05" size="0.1 0.1 0.005" pos="0 0 -0.005" rgba=".95 .95 .95 1"
+            conaffinity="1" friction="{mu} 0.005 0.0001" solref="{SURFACE_SOLREF}" solimp="0.95 0.99 0.001"/>
     </body>"""
     arms = ("leader", "follower") if with_leader else ("follower",)
     actuators = "\n".join(
