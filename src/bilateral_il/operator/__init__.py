@@ -1,6 +1,6 @@
 """operator: the scripted human of the demonstrations (impedance hand, stroke font, wiping patterns, style)."""
 
-from .demonstrate import Task, demonstrate, make_operator
+from .demonstration import Task, demonstrate, make_operator
 from .font import FONT, check_text, layout
 from .hand import ScriptedOperator
 from .plan import PHASE_NAMES, PHASES, OperatorConfig, SurfaceFrame, board_frame, paper_frame

@@ -75,7 +75,7 @@ class OperatorConfig:
     max_descend_s: float = 6.0
     press_s: float = 0.4
     """Press-force ramp up [s] (spec §7.1: 0.4 s)."""
-    release_s: float = 0.35
+    release_s: float = 0.6
     """Press-force ramp down before a lift, against skid (spec §12 point 6) [s]."""
     lift_m: float = 0.008
     """Pen-up height between strokes [m]."""

@@ -18,6 +18,15 @@ def resample(path: np.ndarray, step_m: float) -> np.ndarray:
     return np.stack([np.interp(s, arc, path[:, k]) for k in range(path.shape[1])], axis=1)
 
 
+def gate(path: np.ndarray, min_step_m: float) -> np.ndarray:
+    """The points of a path at least min_step_m from the previously kept one (the first is always kept)."""
+    kept = [path[0]]
+    for p in path[1:]:
+        if np.linalg.norm(p - kept[-1]) >= min_step_m:
+            kept.append(p)
+    return np.asarray(kept)
+
+
 def hausdorff(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = None) -> float:
     """Symmetric Hausdorff distance between two point sets (N, 2), (M, 2)."""
     tree_b = cKDTree(b) if tree_b is None else tree_b

@@ -13,14 +13,18 @@ import numpy as np
 
 from .ink import contact_runs
 from ..operator.font import path_length
-from .shape import best_translation, frechet, hausdorff, resample
+from .shape import best_translation, frechet, gate, hausdorff, resample
 
 HAUSDORFF_MAX_MM = 3.0
 """Shape tolerance after the best translation: the spec's example for 2-3 cm letters (§8.1 point 4); a missing bump
 of a 30 mm B moves the ink at least 7 mm from the template, a broken or shortened stroke several mm."""
 STROKE_LENGTH_TOLERANCE = 0.2
-"""Each pen-down segment's ink length within ±20 % of its template stroke (spec §8.1 point 3): a stroke broken in
-two leaves pieces far shorter than the stroke, a missing bump a segment far shorter than the letter's."""
+"""Each pen-down segment's ink length within ±20 % of its template stroke (spec §8.1 point 3), or within the shape
+tolerance HAUSDORFF_MAX_MM for strokes so short that 20 % is finer than it (a 12 mm bar): a stroke broken in two
+leaves pieces far shorter than the stroke, a missing bump a segment 20 mm shorter than the letter's."""
+LENGTH_GATE_M = 0.001
+"""Ink length is measured over points at least 1 mm apart, so that the pen's sub-millimetre jitter while it presses
+at a stroke's ends does not count as length."""
 SAMPLE_STEP_M = 0.0005
 
 
@@ -60,9 +64,11 @@ def judge_letters(ink_uv: np.ndarray, normal_force_n: np.ndarray, letters: list[
             shifted = [p + offset for p in pieces]
             j.hausdorff_mm = 1000 * hausdorff(np.concatenate(shifted), template)
             for k, (piece, stroke) in enumerate(zip(pieces, strokes)):
-                ratio = path_length(piece) / path_length(stroke)
+                ink_m, template_m = path_length(gate(piece, LENGTH_GATE_M)), path_length(stroke)
+                ratio = ink_m / template_m
                 j.length_ratios.append(round(ratio, 3))
-                if abs(ratio - 1) > STROKE_LENGTH_TOLERANCE:
+                allowed_m = max(STROKE_LENGTH_TOLERANCE * template_m, HAUSDORFF_MAX_MM / 1000)
+                if abs(ink_m - template_m) > allowed_m:
                     j.reasons.append(f"stroke {k + 1}: ink length {100 * ratio:.0f} % of the template's")
             if len(mine) == len(strokes):
                 j.frechet_mm = 1000 * max(frechet(resample(p, 0.001), resample(s, 0.001)) for p, s in zip(shifted, strokes))

@@ -40,27 +40,51 @@ class Task:
         return SceneConfig(tilt_deg=self.tilt_deg)
 
 
+def operator_config(task: Task, **overrides) -> OperatorConfig:
+    """The hand's defaults for a task: pen writing as OperatorConfig, wiping with a firmer press on a board."""
+    if task.kind == "wipe":
+        overrides = dict(press_force_n=WIPE_PRESS_N, overshoot_m=WIPE_OVERSHOOT_M, hover_w_m=0.02,
+                         stroke_speed_m_s=0.03) | overrides
+    return OperatorConfig(**overrides)
+
+
 def make_operator(task: Task, leader_offset_m: np.ndarray, style: OperatorStyle = OperatorStyle(),
-                  rng: np.random.Generator | None = None) -> tuple[ScriptedOperator, list[np.ndarray]]:
+                  rng: np.random.Generator | None = None, cfg: OperatorConfig | None = None
+                  ) -> tuple[ScriptedOperator, list[np.ndarray]]:
     """The scripted operator for a task and its template strokes in surface coordinates (u, v) [m]."""
+    cfg = operator_config(task) if cfg is None else cfg
     if task.kind == "write":
-        cfg, frame = OperatorConfig(), paper_frame()
+        frame = paper_frame()
         strokes = [s for _, letter in writing_letters(task.text, task.repetitions, style) for s in letter]
         plan = stroke_plan(strokes, cfg, style)
     else:
-        cfg = OperatorConfig(press_force_n=WIPE_PRESS_N, overshoot_m=WIPE_OVERSHOOT_M, hover_w_m=0.02,
-                             stroke_speed_m_s=0.04)
         frame = board_frame(BOARD_CENTER_M, task.tilt_deg)
         strokes, pieces = wiping_strokes(task.repetitions, style)
         plan = stroke_plan(strokes, cfg, style, pieces)
-    return ScriptedOperator(plan, frame, leader_offset_m, cfg, style, rng), strokes
+    operator = ScriptedOperator(plan, frame, leader_offset_m, cfg, style, rng)
+    _check_reachable(task, frame, strokes, cfg)
+    return operator, strokes
+
+
+def _check_reachable(task: Task, frame, strokes: list[np.ndarray], cfg: OperatorConfig) -> None:
+    """Every stroke point on the surface and at lift height must be inside the follower's joint ranges."""
+    surface_w = task.paper_height_mm / 1000 if task.kind == "write" else 0.0
+    for stroke in strokes:
+        for u, v in stroke[::4]:
+            for w in (surface_w, surface_w + cfg.lift_m):
+                try:
+                    inverse(frame.to_world([u, v, w]))
+                except ValueError as e:
+                    what = f"text {task.text!r}" if task.kind == "write" else "the wiping pattern"
+                    raise ValueError(f"{what} does not fit the workspace: {e}") from None
 
 
 def demonstrate(task: Task, gains: Gains, style: OperatorStyle = OperatorStyle(), rng: np.random.Generator | None = None,
-                max_seconds: float | None = None, sensor_noise_rad: float = 0.0) -> tuple[dict, ScriptedOperator, list]:
+                max_seconds: float | None = None, sensor_noise_rad: float = 0.0, cfg: OperatorConfig | None = None
+                ) -> tuple[dict, ScriptedOperator, list]:
     """Run one demonstration to the end of the operator's plan (or max_seconds); returns the recorded arrays."""
     rig = Rig(task.scene, gains, "bilateral", sensor_noise_rad=sensor_noise_rad, rng=rng)
-    operator, strokes = make_operator(task, rig.leader_offset_m, style, rng)
+    operator, strokes = make_operator(task, rig.leader_offset_m, style, rng, cfg)
     q0 = inverse(operator.start_position_m)
     rig.reset(q0)
     limit = operator.max_steps if max_seconds is None else min(operator.max_steps, int(round(max_seconds * 1000)))

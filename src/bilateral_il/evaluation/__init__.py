@@ -1,0 +1,1 @@
+"""evaluation: rig demos and acceptance checks, judging runs, experiments and reports."""
