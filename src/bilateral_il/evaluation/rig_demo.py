@@ -9,18 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from ..control import Gains
-from ..operator import OperatorStyle, Task, board_frame, demonstrate, paper_frame
+from ..operator import OperatorStyle, Task, demonstrate
 from ..operator.plan import WIPE_DIRECTIONS_DEG, WIPE_HALF_LENGTH_M, writing_letters
-from ..sim.scene import BOARD_CENTER_M
 from ..tasks import INK_FORCE_N, judge_letters
 from ..io import write_json
 from .plots import ink_figure
 
 STROKE_PHASE = 4
-
-
-def surface_frame(task: Task):
-    return paper_frame() if task.kind == "write" else board_frame(BOARD_CENTER_M, task.tilt_deg)
 
 
 def pass_lengths(x: np.ndarray, hysteresis_m: float = 0.005) -> np.ndarray:
@@ -53,7 +48,7 @@ def tracking_figures(arrays: dict, task: Task, style: OperatorStyle) -> dict:
         "mean_normal_force_in_strokes_n": float(fn[stroke].mean()) if stroke.any() else 0.0,
         "max_normal_force_n": float(fn.max()),
     }
-    uvw = surface_frame(task).to_surface(arrays["tip_pos_m"])
+    uvw = task.frame.to_surface(arrays["tip_pos_m"])
     if task.kind == "write":
         letters = writing_letters(task.text, task.repetitions, style)
         judged = judge_letters(uvw[:, :2], fn, letters)
@@ -64,6 +59,8 @@ def tracking_figures(arrays: dict, task: Task, style: OperatorStyle) -> dict:
         for k in range(len(WIPE_DIRECTIONS_DEG) * task.repetitions):
             angle = np.deg2rad(WIPE_DIRECTIONS_DEG[k % len(WIPE_DIRECTIONS_DEG)])
             mask = stroke & (arrays["stroke"] == k)
+            if not mask.any():  # the run ended (--duration-s) before this direction
+                continue
             along = uvw[mask, :2] @ np.array([np.cos(angle), np.sin(angle)])
             passes = pass_lengths(along)
             commanded = 2 * WIPE_HALF_LENGTH_M * style.letter_scale
@@ -89,11 +86,12 @@ def run_rig_demo(task: Task, gains: Gains, out: Path, style: OperatorStyle = Ope
     figures.update(wall_s=wall, realtime_factor=figures["duration_s"] / wall, task=task.kind,
                    condition={"paper_height_mm": task.paper_height_mm} if task.kind == "write" else {"tilt_deg": task.tilt_deg},
                    text=task.text if task.kind == "write" else None, gains=vars(gains))
-    uv = surface_frame(task).to_surface(arrays["tip_pos_m"])[:, :2]
+    uv = task.frame.to_surface(arrays["tip_pos_m"])[:, :2]
     if task.kind == "write":
         title = f"{task.text} at paper height {task.paper_height_mm:g} mm"
         if "letters" in figures:
-            title += " - Hausdorff " + ", ".join(f"{j['hausdorff_mm']:.1f}" for j in figures["letters"]) + " mm"
+            title += " - Hausdorff " + ", ".join("-" if j["hausdorff_mm"] is None else f"{j['hausdorff_mm']:.1f}"
+                                                 for j in figures["letters"]) + " mm"
     else:
         title = f"wiping at tilt {task.tilt_deg:g} deg"
     ink_figure(out / "ink.png", uv, arrays["normal_force_n"], strokes, title)

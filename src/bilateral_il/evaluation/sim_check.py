@@ -145,11 +145,35 @@ def t6_eraser(gains: Gains, tilts=(0.0, 10.0, 20.0)) -> dict:
     return {"tilts": per_tilt, "passed": all(v["passed"] for v in per_tilt.values())}
 
 
+LEGIBLE_TEXTS = ("B", "ABC", "XYZ")
+LEGIBLE_HEIGHTS_MM = (20.0, 45.0, 70.0)
+LEGIBLE_HAUSDORFF_MM = 3.0
+
+
+def writing_legibility(gains: Gains) -> dict:
+    """The operator's own letters (foundation issue): for B, ABC and XYZ at 20, 45 and 70 mm, the follower's ink
+    within 3 mm (Hausdorff after the best translation) of the target, one pen-down segment per stroke."""
+    rows = []
+    for text in LEGIBLE_TEXTS:
+        for height in LEGIBLE_HEIGHTS_MM:
+            task = Task("write", text, paper_height_mm=height)
+            rig = Rig(task.scene, gains)
+            operator, _ = make_operator(task, rig.leader_offset_m)
+            letters = tracking_figures(_run(rig, operator), task, OperatorStyle())["letters"]
+            ok = all(j["segments"] == j["expected_segments"] and j["hausdorff_mm"] is not None
+                     and j["hausdorff_mm"] <= LEGIBLE_HAUSDORFF_MM for j in letters)
+            rows.append({"text": text, "paper_height_mm": height, "passed": bool(ok),
+                         "hausdorff_mm": [round(j["hausdorff_mm"], 2) if j["hausdorff_mm"] else None for j in letters],
+                         "segments": [f"{j['segments']}/{j['expected_segments']}" for j in letters]})
+    return {"runs": rows, "passed": all(r["passed"] for r in rows)}
+
+
 def run_checks(gains: Gains | None = None) -> dict:
-    """All acceptance tests with the `sim` preset (T5 sweeps its own gains)."""
+    """All acceptance tests with the `sim` preset (T5 sweeps its own gains), plus the operator's legibility."""
     gains = preset("sim") if gains is None else gains
     t2, t3 = t2_t3_rfob(gains)
-    results = {"T1": t1_static_contact(gains), "T2": t2, "T3": t3, "T5": t5_stability(), "T6": t6_eraser(gains)}
+    results = {"T1": t1_static_contact(gains), "T2": t2, "T3": t3, "T5": t5_stability(), "T6": t6_eraser(gains),
+               "writing": writing_legibility(gains)}
     results["passed"] = all(v["passed"] for v in results.values())
     return results
 

@@ -9,9 +9,9 @@ import numpy as np
 from ..control import Gains
 from ..sim import Rig, SceneConfig, inverse
 from ..sim.recording import Recording
-from ..sim.scene import BOARD_CENTER_M
+from ..sim.scene import BOARD_CENTER_M, BOARD_HALF_SIZE_M, PAPER_HALF_SIZE_M
 from .hand import ScriptedOperator
-from .plan import OperatorConfig, board_frame, paper_frame, stroke_plan, wiping_strokes, writing_letters
+from .plan import OperatorConfig, SurfaceFrame, board_frame, paper_frame, stroke_plan, wiping_strokes, writing_letters
 from .style import OperatorStyle
 
 WIPE_PRESS_N = 1.0  # spec §8.2 wants a mean normal force in 0.5-3 N
@@ -34,6 +34,15 @@ class Task:
             raise ValueError(f"task must be 'write' or 'wipe', got {self.kind!r}")
 
     @property
+    def frame(self) -> SurfaceFrame:
+        """The surface the operator works on: the paper, or the board at its tilt."""
+        return paper_frame() if self.kind == "write" else board_frame(BOARD_CENTER_M, self.tilt_deg)
+
+    @property
+    def surface_half_size_m(self) -> float:
+        return PAPER_HALF_SIZE_M if self.kind == "write" else BOARD_HALF_SIZE_M
+
+    @property
     def scene(self) -> SceneConfig:
         if self.kind == "write":
             return SceneConfig(paper_height_mm=self.paper_height_mm)
@@ -53,29 +62,37 @@ def make_operator(task: Task, leader_offset_m: np.ndarray, style: OperatorStyle 
                   ) -> tuple[ScriptedOperator, list[np.ndarray]]:
     """The scripted operator for a task and its template strokes in surface coordinates (u, v) [m]."""
     cfg = operator_config(task) if cfg is None else cfg
+    frame = task.frame
     if task.kind == "write":
-        frame = paper_frame()
         strokes = [s for _, letter in writing_letters(task.text, task.repetitions, style) for s in letter]
         plan = stroke_plan(strokes, cfg, style)
     else:
-        frame = board_frame(BOARD_CENTER_M, task.tilt_deg)
         strokes, pieces = wiping_strokes(task.repetitions, style)
         plan = stroke_plan(strokes, cfg, style, pieces)
-    operator = ScriptedOperator(plan, frame, leader_offset_m, cfg, style, rng)
-    _check_reachable(task, frame, strokes, cfg)
-    return operator, strokes
+    _check_strokes_reachable(task, frame, strokes, cfg)
+    return ScriptedOperator(plan, frame, leader_offset_m, cfg, style, rng), strokes
 
 
-def _check_reachable(task: Task, frame, strokes: list[np.ndarray], cfg: OperatorConfig) -> None:
+def check_reachable(task: Task, style: OperatorStyle = OperatorStyle()) -> None:
+    """ValueError if the task's strokes leave the follower's workspace (before anything is simulated)."""
+    make_operator(task, np.zeros(3), style)
+
+
+def _check_strokes_reachable(task: Task, frame, strokes: list[np.ndarray], cfg: OperatorConfig) -> None:
     """Every stroke point on the surface and at lift height must be inside the follower's joint ranges."""
     surface_w = task.paper_height_mm / 1000 if task.kind == "write" else 0.0
+    what = f"text {task.text!r}" if task.kind == "write" else "the wiping pattern"
     for stroke in strokes:
+        worst = float(np.abs(stroke).max())
+        if worst > task.surface_half_size_m:
+            raise ValueError(f"{what} does not fit on the {'paper' if task.kind == 'write' else 'board'}: it reaches "
+                             f"{1000 * worst:.0f} mm from the centre, the surface ends at "
+                             f"{1000 * task.surface_half_size_m:.0f} mm")
         for u, v in stroke[::4]:
             for w in (surface_w, surface_w + cfg.lift_m):
                 try:
                     inverse(frame.to_world([u, v, w]))
                 except ValueError as e:
-                    what = f"text {task.text!r}" if task.kind == "write" else "the wiping pattern"
                     raise ValueError(f"{what} does not fit the workspace: {e}") from None
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from . import font
 from .font import path_length
+from ..sim.scene import PAPER_CENTER_XY_M
 from .style import OperatorStyle
 
 # phase codes, logged with every tick as the operator's phase label
@@ -41,7 +42,7 @@ class SurfaceFrame:
         return (np.asarray(p) - self.origin) @ self.basis.T
 
 
-def paper_frame(center_xy_m=(0.175, 0.0)) -> SurfaceFrame:
+def paper_frame(center_xy_m=PAPER_CENTER_XY_M) -> SurfaceFrame:
     """Horizontal paper: letters' right is world −y and their up is world +x; w is the height above the table."""
     return SurfaceFrame(np.array([center_xy_m[0], center_xy_m[1], 0.0]), np.array([0.0, -1.0, 0.0]),
                         np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))

@@ -22,7 +22,10 @@ JOINT_RANGE_RAD = np.array([[-0.98, 0.98], [-0.5, 1.3], [0.2, 2.4]])
 TORQUE_LIMIT_NM = 0.45  # Touch peak force 3.3 N x 0.13 m (spec §5.2)
 PAPER_HEIGHT_RANGE_MM = (15.0, 80.0)  # letters reachable within the joint ranges below the 90 mm hover height
 TILT_RANGE_DEG = (0.0, 25.0)  # far side raised; the eraser pad is flat at 10 deg
-BOARD_CENTER_M = np.array([0.17, 0.0, 0.045])
+PAPER_CENTER_XY_M = np.array([0.175, 0.0])  # where the arm's tip sits at the start pose
+PAPER_HALF_SIZE_M = 0.08  # a 160 x 160 mm sheet (spec §6.3)
+BOARD_CENTER_M = np.array([0.17, 0.0, 0.045])  # a point of the board's surface, whatever its tilt
+BOARD_HALF_SIZE_M = 0.1
 PAD_STIFFNESS_N_PER_M = 3000.0
 PAD_DAMPING_NS_PER_M = 20.0
 # The board's compliance along its normal stands for the eraser's felt (and the board's mount). Together with a
@@ -137,10 +140,10 @@ def build_mjcf(cfg: SceneConfig, with_leader: bool = True) -> str:
     if cfg.tool == "pen":
         h = cfg.paper_height_mm / 1000.0
         surface = f"""
-    <body name="paper" pos="{BOARD_CENTER_M[0]} 0 {h}">
+    <body name="paper" pos="{PAPER_CENTER_XY_M[0]} {PAPER_CENTER_XY_M[1]} {h}">
       <joint name="paper_slide" type="slide" axis="0 0 1" stiffness="{cfg.pad_stiffness_n_per_m}"
              damping="{PAD_DAMPING_NS_PER_M}" range="-0.01 0.01" limited="true"/>
-      <geom name="paper" type="box" size="0.08 0.08 0.002" pos="0 0 -0.002" mass="0.02" rgba="1 1 1 1"
+      <geom name="paper" type="box" size="{PAPER_HALF_SIZE_M} {PAPER_HALF_SIZE_M} 0.002" pos="0 0 -0.002" mass="0.02" rgba="1 1 1 1"
             conaffinity="1" friction="{mu} 0.005 0.0001" solref="{SURFACE_SOLREF}" solimp="0.95 0.99 0.001"/>
     </body>"""
     else:
@@ -148,7 +151,7 @@ def build_mjcf(cfg: SceneConfig, with_leader: bool = True) -> str:
     <body name="board" pos="{BOARD_CENTER_M[0]} {BOARD_CENTER_M[1]} {BOARD_CENTER_M[2]}" euler="0 {-np.deg2rad(cfg.tilt_deg)} 0">
       <joint name="board_slide" type="slide" axis="0 0 1" stiffness="{BOARD_STIFFNESS_N_PER_M}"
              damping="{BOARD_DAMPING_NS_PER_M}" range="-0.01 0.01"/>
-      <geom name="board" type="box" mass="0.05" size="0.1 0.1 0.005" pos="0 0 -0.005" rgba=".95 .95 .95 1"
+      <geom name="board" type="box" mass="0.05" size="{BOARD_HALF_SIZE_M} {BOARD_HALF_SIZE_M} 0.005" pos="0 0 -0.005" rgba=".95 .95 .95 1"
             conaffinity="1" friction="{mu} 0.005 0.0001" solref="{SURFACE_SOLREF}" solimp="0.95 0.99 0.001"/>
     </body>"""
     arms = ("leader", "follower") if with_leader else ("follower",)

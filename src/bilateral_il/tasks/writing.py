@@ -42,7 +42,9 @@ class LetterJudgement:
     reasons: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """JSON-ready: NaN (a figure that could not be computed) becomes None."""
+        clean = lambda v: None if isinstance(v, float) and v != v else v  # noqa: E731
+        return {k: (tuple(clean(x) for x in v) if isinstance(v, tuple) else clean(v)) for k, v in asdict(self).items()}
 
 
 def judge_letters(ink_uv: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],

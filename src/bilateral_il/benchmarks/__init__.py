@@ -1,0 +1,28 @@
+"""Benchmarks run by `bil bench`: speed of the pipeline's hot paths, measured on one core."""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+
+from .sim import sim_realtime_factor
+
+
+@contextmanager
+def one_core():
+    """Pin this process to one CPU while a benchmark runs (where the OS allows it)."""
+    if not hasattr(os, "sched_getaffinity"):
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(before)})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def run_benchmarks(seed: int = 0) -> dict:
+    with one_core():
+        sim = sim_realtime_factor(seed)
+    return {"sim_realtime_factor": sim["realtime_factor"], "sim": sim}

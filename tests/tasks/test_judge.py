@@ -1,0 +1,76 @@
+"""The ink judge: pen-down segments, bounces, shape after translation, per-letter verdicts."""
+
+import numpy as np
+import pytest
+
+from bilateral_il.operator import OperatorStyle
+from bilateral_il.operator.plan import writing_letters
+from bilateral_il.tasks import (BOUNCE_MAX_S, best_translation, contact_runs, frechet, hausdorff, judge_letters,
+                                resample)
+
+
+def test_contact_runs_merge_bounces_and_invisible_gaps():
+    fn = np.zeros(1000)
+    fn[100:130] = 1.0  # 30 ms touch-down bounce ...
+    fn[180:400] = 1.0  # ... then the stroke, 50 ms later
+    fn[250] = 0.0  # a 1 ms stick-slip gap inside the stroke
+    fn[420:425] = 1.0  # a lift-off tap 20 ms after the stroke
+    fn[700:900] = 1.0  # a second stroke 300 ms later
+    assert contact_runs(fn) == [(100, 425), (700, 900)]
+
+
+def test_a_real_gap_splits_a_stroke():
+    fn = np.zeros(1000)
+    fn[100:400] = 1.0
+    fn[250:270] = 0.0  # 20 ms off between two long pieces: a broken stroke
+    assert len(contact_runs(fn)) == 2
+    assert BOUNCE_MAX_S < 0.15
+
+
+def test_distances_by_hand():
+    a = np.array([[0.0, 0.0], [1.0, 0.0]])
+    b = np.array([[0.0, 1.0], [1.0, 1.0]])
+    assert hausdorff(a, b) == pytest.approx(1.0)
+    assert frechet(a, b) == pytest.approx(1.0)
+    assert frechet(a, a[::-1]) == pytest.approx(1.0)  # Fréchet respects direction, Hausdorff does not
+    assert hausdorff(a, a[::-1]) == 0.0
+    square = resample(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], float), 0.01)
+    d, h = best_translation(square + [0.3, -0.2], square)
+    np.testing.assert_allclose(d, [-0.3, 0.2], atol=2e-3)
+    assert h < 0.01
+
+
+def _ink_from_template(letters, offset=(0.0, 0.0), drop=None):
+    """A perfect pen: each template stroke drawn at 1 kHz, 0.3 s pen-up between strokes."""
+    uv, fn = [], []
+    for _, strokes in letters:
+        for k, s in enumerate(strokes):
+            pts = resample(s, 0.0001)
+            uv.append(pts + offset)
+            down = np.ones(len(pts))
+            if drop is not None and drop == k:
+                down[len(pts) // 3: len(pts) // 3 + 30] = 0.0
+            fn.append(down)
+            uv.append(np.repeat(pts[-1:] + offset, 300, axis=0))
+            fn.append(np.zeros(300))
+    return np.concatenate(uv), np.concatenate(fn)
+
+
+def test_perfect_ink_passes_and_offset_is_reported():
+    letters = writing_letters("B", 2, OperatorStyle())
+    uv, fn = _ink_from_template(letters, offset=(0.004, -0.002))
+    judged = judge_letters(uv, fn, letters)
+    assert [j.success for j in judged] == [True, True]  # B written twice is judged twice
+    assert judged[0].hausdorff_mm < 0.5
+    np.testing.assert_allclose(judged[0].offset_mm, (4.0, -2.0), atol=0.3)
+
+
+def test_broken_stroke_and_missing_bump_fail():
+    letters = writing_letters("B", 1, OperatorStyle())
+    uv, fn = _ink_from_template(letters, drop=1)
+    j = judge_letters(uv, fn, letters)[0]
+    assert not j.success and any("segments" in r or "length" in r for r in j.reasons)
+    missing = [("B", letters[0][1][:2])]  # the lower bump never drawn
+    uv, fn = _ink_from_template(missing)
+    j = judge_letters(uv, fn, letters)[0]
+    assert not j.success and j.segments == 2
