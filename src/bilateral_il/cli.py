@@ -95,6 +95,168 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _floats(name: str):
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+        if not values:
+            raise argparse.ArgumentTypeError("expected at least one value")
+        return values
+    return parse
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"got {value}, expected an integer >= 1")
+    return value
+
+
+def _dataset_error(fn, *args, **kwargs):
+    """Run fn; a DatasetError or a ValueError about a file becomes a one-line usage error."""
+    from .data import DatasetError
+
+    try:
+        return fn(*args, **kwargs)
+    except (DatasetError, ValueError, FileNotFoundError) as e:
+        raise UsageError(str(e)) from None
+
+
+def cmd_collect(args) -> int:
+    from .control import preset
+    from .operator import Task
+    from .operator.collect import collect, default_repetitions
+    from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
+
+    reps = args.repetitions or default_repetitions(args.task, args.text)
+    if args.task == "write":
+        if not args.heights:
+            raise UsageError("--task write needs --heights MM,MM,... (valid: "
+                             f"{PAPER_HEIGHT_RANGE_MM[0]:g} to {PAPER_HEIGHT_RANGE_MM[1]:g} mm)")
+        for h in args.heights:
+            _checked("--heights", check_range, "--heights", h, PAPER_HEIGHT_RANGE_MM, "mm")
+        text = _checked("--text", check_text_arg, args.text)
+        tasks = [Task("write", text, reps, paper_height_mm=h) for h in args.heights]
+    else:
+        if not args.tilts:
+            raise UsageError(f"--task wipe needs --tilts DEG,DEG,... (valid: {TILT_RANGE_DEG[0]:g} to {TILT_RANGE_DEG[1]:g} deg)")
+        for a in args.tilts:
+            _checked("--tilts", check_range, "--tilts", a, TILT_RANGE_DEG, "deg")
+        tasks = [Task("wipe", repetitions=reps, tilt_deg=a) for a in args.tilts]
+    out = Path(args.out)
+    info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
+                                 args.force, args.sensor_noise_rad, not args.quiet)
+    print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
+    return 0
+
+
+def check_text_arg(text: str) -> str:
+    from .operator import check_text
+
+    return check_text(text)
+
+
+def cmd_replay(args) -> int:
+    from .control import preset
+    from .data import load_dataset
+    from .evaluation.plots import ink_figure
+    from .operator import Task
+    from .runtime.replay import contact_figures, replay
+    from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, SceneConfig, check_range
+
+    episodes = _dataset_error(load_dataset, args.dataset, require_fps=1000)
+    if args.sweep is not None:
+        from .runtime.replay import shift_sweep
+
+        rows = _dataset_error(shift_sweep, episodes, args.sweep, preset(args.gains))
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            print("| mode | shift | contact ratio (mean, min) | mean f_n [N] | demonstration f_n [N] |\n| --- | --- | --- | --- | --- |")
+            for r in rows:
+                print(f"| {r['mode']} | {r['shift']:+g} | {r['contact_ratio_mean']:.3f}, {r['contact_ratio_min']:.3f} | "
+                      f"{r['mean_normal_force_n']:.2f} | {r['demo_mean_normal_force_n']:.2f} |")
+        return 0
+    if not 0 <= args.episode < len(episodes):
+        raise UsageError(f"--episode {args.episode} does not exist: the dataset has episodes 0 to {len(episodes) - 1}")
+    ep = episodes[args.episode]
+    kind = ep.meta.get("task_kind")
+    if kind not in ("write", "wipe"):
+        raise UsageError(f"episode {args.episode} is not a simulated writing or wiping demonstration")
+    condition = dict(ep.meta["condition"])
+    if args.paper_height_mm is not None:
+        if kind != "write":
+            raise UsageError("--paper-height-mm applies to writing episodes; this one wipes (use --tilt-deg)")
+        _checked("--paper-height-mm", check_range, "--paper-height-mm", args.paper_height_mm, PAPER_HEIGHT_RANGE_MM, "mm")
+        condition = {"paper_height_mm": args.paper_height_mm}
+    if args.tilt_deg is not None:
+        if kind != "wipe":
+            raise UsageError("--tilt-deg applies to wiping episodes; this one writes (use --paper-height-mm)")
+        _checked("--tilt-deg", check_range, "--tilt-deg", args.tilt_deg, TILT_RANGE_DEG, "deg")
+        condition = {"tilt_deg": args.tilt_deg}
+    arrays = _dataset_error(replay, ep, SceneConfig(**condition), preset(args.gains), args.mode)
+    figures = {"episode": args.episode, "mode": args.mode, "recorded_condition": ep.meta["condition"],
+               "condition": condition, **contact_figures(arrays, ep)}
+    task = Task(kind, ep.meta.get("text") or "B", **condition)
+    out = Path(args.out)
+    png = out / f"replay-ep{args.episode}-{args.mode}-{'-'.join(f'{v:g}' for v in condition.values())}.png"
+    strokes = [np.array(s) for s in ep.meta.get("strokes_m", [])]
+    ink_figure(png, task.frame.to_surface(arrays["tip_pos_m"])[:, :2], arrays["normal_force_n"], strokes,
+               f"{args.mode} replay of episode {args.episode} at {condition}")
+    figures["png"] = str(png)
+    print(json.dumps(figures, indent=2) if args.json else
+          f"contact_ratio {figures['contact_ratio']:.3f}, mean normal force {figures['mean_normal_force_n']:.2f} N "
+          f"(demonstration {figures['demo_mean_normal_force_n']:.2f} N); wrote {png}")
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    from .data import load_dataset, write_episodes
+    from .data.summary import dataset_summary
+
+    if args.dataset_command == "info":
+        episodes = _dataset_error(load_dataset, args.dataset)
+        print(json.dumps(dataset_summary(episodes), indent=2))
+    elif args.dataset_command == "plot":
+        from .evaluation.plots import episode_figure
+        from .operator import Task
+
+        episodes = _dataset_error(load_dataset, args.dataset)
+        if not 0 <= args.episode < len(episodes):
+            raise UsageError(f"--episode {args.episode} does not exist: the dataset has episodes 0 to {len(episodes) - 1}")
+        ep = episodes[args.episode]
+        ink = strokes = None
+        if ep.meta.get("task_kind") in ("write", "wipe") and "tip_pos" in ep.sim:
+            task = Task(ep.meta["task_kind"], ep.meta.get("text") or "B", **ep.meta["condition"])
+            ink = task.frame.to_surface(ep.sim["tip_pos"])[:, :2]
+            strokes = [np.array(s) for s in ep.meta.get("strokes_m", [])]
+        out = Path(args.out or f"{args.dataset}/plots/episode-{args.episode}.png")
+        episode_figure(out, ep, ink, strokes, f"{args.dataset}: episode {args.episode} ({ep.task}, {ep.fps:g} Hz)")
+        print(f"wrote {out}")
+    elif args.dataset_command == "import":
+        from .data.importers import import_file
+
+        column_map = dict(kv.split("=", 1) for kv in args.column_map.split(",")) if args.column_map else None
+        episodes = [_dataset_error(import_file, p, n_joints=args.joints, column_map=column_map) for p in args.paths]
+        info = _dataset_error(write_episodes, Path(args.out), episodes, force=args.force,
+                              card={"title": "imported robot recordings", "sources": ", ".join(map(str, args.paths))})
+        print(json.dumps({"dataset": args.out, "total_episodes": info.total_episodes, "fps": info.fps}, indent=2))
+    elif args.dataset_command == "export":
+        from .data.export import export_hdf5
+
+        episodes = _dataset_error(load_dataset, args.dataset)
+        out = Path(args.out)
+        if out.exists() and not args.force:
+            raise UsageError(f"--out {out} exists: choose another path or pass --force")
+        print(json.dumps(export_hdf5(episodes, out, seed=args.seed), indent=2))
+    return 0
+
+
 def cmd_sim_check(args) -> int:
     from .control import preset
     from .evaluation.sim_check import run_checks
@@ -144,6 +306,73 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.add_argument("--force", action="store_true", help="overwrite existing outputs in --out")
     demo.set_defaults(func=cmd_demo)
+
+    col = sub.add_parser("collect", help="record demonstrations into a dataset (LeRobot v3.0 layout)",
+                         description="Record demonstrations with the scripted operator under 4ch bilateral control. "
+                                     "Each episode draws its own operator style (speed ±20 %%, letter scale ±10 %%, "
+                                     "start offset ±3 mm, press force ±20 %%, low-pass path noise, tremor) from "
+                                     "--seed. An existing dataset at --out is appended to; --force replaces it.")
+    col.add_argument("--task", choices=("write", "wipe"), default="write")
+    col.add_argument("--text", default="B", help="letters to write (default B)")
+    col.add_argument("--heights", type=_floats("--heights"), help="paper heights [mm], e.g. 20,45,70")
+    col.add_argument("--tilts", type=_floats("--tilts"), help="board tilts [deg], e.g. 0,10,20")
+    col.add_argument("--repetitions", type=_positive_int, default=None,
+                     help="repetitions per episode (default as in the paper: 4 for one letter, 3 for more, 2 wipes)")
+    col.add_argument("--episodes-per-condition", type=_positive_int, default=1)
+    col.add_argument("--gains", default="sim", choices=("sim", "paper"))
+    col.add_argument("--sensor-noise-rad", type=float, default=0.0, help="encoder noise std [rad] (default 0)")
+    col.add_argument("--seed", type=int, default=0)
+    col.add_argument("--out", required=True, help="dataset folder")
+    col.add_argument("--force", action="store_true", help="replace an existing dataset")
+    col.add_argument("--quiet", action="store_true", help="no progress bar")
+    col.set_defaults(func=cmd_collect)
+
+    rep = sub.add_parser("replay", help="send a recorded leader trajectory to the follower (oracle policy)",
+                         description="Replay episode K's recorded leader state (1 kHz) as the follower's command: "
+                                     "`bilateral` sends angle, velocity and torque through the autonomous 4ch law; "
+                                     "`position` sends angle and velocity only, with K_f = 0. Move the paper or tilt "
+                                     "the board to see why the force channel matters.")
+    rep.add_argument("dataset")
+    rep.add_argument("--episode", type=int, default=0)
+    rep.add_argument("--mode", choices=("bilateral", "position"), default="bilateral")
+    rep.add_argument("--paper-height-mm", type=float, help="replay at this paper height (default: as recorded)")
+    rep.add_argument("--tilt-deg", type=float, help="replay at this tilt (default: as recorded)")
+    rep.add_argument("--gains", default="sim", choices=("sim", "paper"))
+    rep.add_argument("--sweep", type=_floats("--sweep"), metavar="SHIFTS",
+                     help="spec T4 table instead: every episode, both modes, each surface shift (mm or deg), "
+                          "e.g. --sweep=-10,-5,0,5,10")
+    rep.add_argument("--json", action="store_true", help="print one JSON object")
+    rep.add_argument("--seed", type=int, default=0, help="unused: the replay is deterministic")
+    rep.add_argument("--out", default="out/replay", help="folder for the ink PNG (default out/replay)")
+    rep.set_defaults(func=cmd_replay)
+
+    ds = sub.add_parser("dataset", help="inspect, plot, import and export datasets",
+                        description="Inspect, plot, import and export datasets.")
+    ds_sub = ds.add_subparsers(dest="dataset_command", metavar="SUBCOMMAND", parser_class=_Parser, required=True)
+    info = ds_sub.add_parser("info", help="episodes, conditions, durations, channel ranges (JSON)")
+    info.add_argument("dataset")
+    plot = ds_sub.add_parser("plot", help="leader and follower angle, velocity, torque per joint, and the ink trace")
+    plot.add_argument("dataset")
+    plot.add_argument("--episode", type=int, default=0)
+    plot.add_argument("--out", help="PNG path (default DATASET/plots/episode-K.png)")
+    imp = ds_sub.add_parser("import", help="import CSV logs or TU/e MAT recordings (format from the suffix)",
+                            description="Import real robots' logs into our dataset layout, keeping their sampling "
+                                        "rate. CSV: one row per tick, columns time_s, follower_j1_pos, "
+                                        "follower_j1_vel, follower_j1_torque, …, leader_j1_pos, … (rename with "
+                                        "--column-map). MAT: the TU/e 1-DOF recordings (master = leader).")
+    imp.add_argument("paths", nargs="+")
+    imp.add_argument("--out", required=True)
+    imp.add_argument("--joints", type=_positive_int, default=3, help="joints in a CSV log (default 3)")
+    imp.add_argument("--column-map", help="ours=theirs pairs, e.g. time=t,follower.j1.pos=q_slave")
+    imp.add_argument("--force", action="store_true")
+    exp = ds_sub.add_parser("export", help="export to robomimic-style HDF5")
+    exp.add_argument("dataset")
+    exp.add_argument("--format", choices=("hdf5",), default="hdf5")
+    exp.add_argument("--out", required=True)
+    exp.add_argument("--force", action="store_true")
+    for p_ in (info, plot, imp, exp):
+        p_.add_argument("--seed", type=int, default=0, help="random seed (export: the train/valid split)")
+    ds.set_defaults(func=cmd_dataset)
 
     sim = sub.add_parser("sim", help="simulator checks", description="Checks of the simulated rig.")
     sim_sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", parser_class=_Parser)

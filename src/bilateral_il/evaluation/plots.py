@@ -33,3 +33,39 @@ def ink_figure(path: Path, ink_uv: np.ndarray, normal_force_n: np.ndarray, strok
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
     plt.close(fig)
+
+
+def episode_figure(path: Path, episode, ink_uv: np.ndarray | None, strokes: list[np.ndarray] | None, title: str) -> None:
+    """Leader and follower angle, velocity and torque per joint over time, and the ink trace when there is one."""
+    from ..data import QUANTITIES, UNITS  # noqa: PLC0415
+
+    n = episode.n_joints
+    cols = n + (1 if ink_uv is not None else 0)
+    fig, axes = plt.subplots(3, cols, figsize=(3.2 * cols, 6.5), squeeze=False)
+    t = np.arange(episode.length) / episode.fps
+    for j in range(n):
+        for r, q in enumerate(QUANTITIES):
+            ax = axes[r, j]
+            ax.plot(t, episode.leader[:, 3 * j + r], lw=0.8, label="leader")
+            ax.plot(t, episode.follower[:, 3 * j + r], lw=0.8, label="follower", alpha=0.8)
+            ax.set_title(f"j{j + 1}.{q} [{UNITS[q]}]", fontsize=9)
+            if r == 2:
+                ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=7)
+    if ink_uv is not None:
+        gs = axes[0, -1].get_gridspec()
+        for r in range(3):
+            axes[r, -1].remove()
+        ax = fig.add_subplot(gs[:, -1])
+        for s in strokes or []:
+            ax.plot(1000 * s[:, 0], 1000 * s[:, 1], color="tab:red", lw=5, alpha=0.25)
+        fn = episode.sim["normal_force"]
+        down = fn > INK_FORCE_N
+        ax.plot(np.where(down, 1000 * ink_uv[:, 0], np.nan), np.where(down, 1000 * ink_uv[:, 1], np.nan), "k", lw=1)
+        ax.set_aspect("equal")
+        ax.set_title("follower ink [mm]", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

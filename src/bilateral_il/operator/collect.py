@@ -1,0 +1,69 @@
+"""Recording demonstrations: the scripted operator under 4ch bilateral control, one episode per demonstration,
+each with its own style drawn from a per-episode seed, stored as a dataset."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import __version__
+from ..control import Gains
+from ..data import Episode, from_recording, write_episodes
+from .demonstration import Task, check_reachable, demonstrate
+from .style import OperatorStyle
+
+NOMINAL_PRESS_N = {"write": 0.6, "wipe": 1.0}
+
+
+def default_repetitions(task_kind: str, text: str) -> int:
+    """The paper's files: 4 B's per 28 s file, 3 ABC's per 60.4 s file, 2 wipes per 60.4 s file."""
+    if task_kind == "wipe":
+        return 2
+    return 4 if len(text) == 1 else 3
+
+
+def task_sentence(task: Task) -> str:
+    return f"write {task.text}" if task.kind == "write" else "wipe the board in three directions"
+
+
+def condition_of(task: Task) -> dict:
+    return {"paper_height_mm": task.paper_height_mm} if task.kind == "write" else {"tilt_deg": task.tilt_deg}
+
+
+def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info: dict,
+                   sensor_noise_rad: float = 0.0) -> Episode:
+    style = OperatorStyle.sample(rng, NOMINAL_PRESS_N[task.kind])
+    arrays, operator, strokes = demonstrate(task, gains, style, rng, sensor_noise_rad=sensor_noise_rad)
+    meta = {"task_kind": task.kind, "text": task.text if task.kind == "write" else None,
+            "repetitions": task.repetitions, "condition": condition_of(task), "seed": seed_info,
+            "gains": asdict(gains), "controller_period_s": gains.control_period_s, "style": asdict(style),
+            "sensor_noise_rad": sensor_noise_rad, "felt_surface_w_m": operator.surface_w,
+            "strokes_m": [np.round(s, 6).tolist() for s in strokes], "software": f"bilateral-il {__version__}",
+            "source": "simulator", "robot_type": "touch_3dof_sim"}
+    return from_recording(arrays, task_sentence(task), meta)
+
+
+def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Gains, out: Path, force: bool = False,
+            sensor_noise_rad: float = 0.0, progress: bool = True):
+    """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out."""
+    for task in tasks:
+        check_reachable(task)
+    children = np.random.SeedSequence(seed).spawn(len(tasks) * episodes_per_condition)
+    jobs = [(task, k) for task in tasks for k in range(episodes_per_condition)]
+    episodes, sim_s, t0 = [], 0.0, time.perf_counter()
+    bar = tqdm(jobs, desc="collect", unit="ep", disable=not progress)
+    for i, (task, k) in enumerate(bar):
+        rng = np.random.default_rng(children[i])
+        ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad)
+        episodes.append(ep)
+        sim_s += ep.duration_s
+        bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x")
+    card = {"title": f"{task_sentence(tasks[0])}: bilateral demonstrations (simulated Touch rig)",
+            "conditions": ", ".join(f"{k}={v:g}" for t in tasks for k, v in condition_of(t).items()),
+            "seed": seed, "gains": asdict(gains), "episodes per condition": episodes_per_condition}
+    info = write_episodes(out, episodes, force=force, card=card)
+    return info, {"episodes": len(episodes), "simulated_s": sim_s, "wall_s": time.perf_counter() - t0}

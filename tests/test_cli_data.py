@@ -1,0 +1,117 @@
+"""`bil collect`, `bil replay` and `bil dataset` end to end, with their bad-input errors."""
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bilateral_il.cli import main
+
+TUE = Path(__file__).resolve().parents[2] / "shared" / "data" / "tue-1dof-bilateral"
+
+
+def bil(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "bilateral_il.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def _digest(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "b"
+    assert main(["collect", "--task", "write", "--text", "L", "--heights", "40,50", "--repetitions", "1",
+                 "--episodes-per-condition", "1", "--seed", "0", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_collect_is_bitwise_deterministic(dataset, tmp_path):
+    again = tmp_path / "again"
+    assert main(["collect", "--task", "write", "--text", "L", "--heights", "40,50", "--repetitions", "1",
+                 "--episodes-per-condition", "1", "--seed", "0", "--out", str(again), "--quiet"]) == 0
+    assert _digest(again) == _digest(dataset)
+    info = json.loads((dataset / "meta/info.json").read_text())
+    assert info["fps"] == 1000 and len(info["features"]["observation.state"]["names"]) == 9
+
+
+def test_collect_appends_and_force_replaces(dataset, tmp_path):
+    copy = tmp_path / "copy"
+    args = ["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--seed", "5", "--quiet"]
+    assert main([*args, "--out", str(copy)]) == 0
+    assert main([*args, "--out", str(copy)]) == 0
+    assert json.loads((copy / "meta/info.json").read_text())["total_episodes"] == 2
+    assert main([*args, "--out", str(copy), "--force"]) == 0
+    assert json.loads((copy / "meta/info.json").read_text())["total_episodes"] == 1
+
+
+def test_wipe_collection(tmp_path):
+    assert main(["collect", "--task", "wipe", "--tilts", "10", "--repetitions", "1", "--out", str(tmp_path / "w"),
+                 "--quiet"]) == 0
+
+
+def test_replay_json_and_png(dataset, tmp_path, capsys):
+    assert main(["replay", str(dataset), "--episode", "0", "--mode", "bilateral", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["contact_ratio"] >= 0.95 and out["mean_normal_force_n"] > 0.3
+    assert Path(out["png"]).read_bytes()[:4] == b"\x89PNG"
+    assert main(["replay", str(dataset), "--episode", "0", "--mode", "position", "--paper-height-mm", "35",
+                 "--json", "--out", str(tmp_path)]) == 0
+    assert json.loads(capsys.readouterr().out)["contact_ratio"] < 0.2
+
+
+def test_dataset_info_plot_export(dataset, tmp_path, capsys):
+    assert main(["dataset", "info", str(dataset)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["episodes"] == 2 and info["conditions"] == {"paper_height_mm=40": 1, "paper_height_mm=50": 1}
+    assert main(["dataset", "plot", str(dataset), "--episode", "1", "--out", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["dataset", "export", str(dataset), "--format", "hdf5", "--out", str(tmp_path / "d.hdf5")]) == 0
+    import h5py
+    with h5py.File(tmp_path / "d.hdf5") as f:
+        assert f["data/demo_0/actions"].shape[1] == 9 and "mask/train" in f and "env_args" in f["data"].attrs
+
+
+def test_import_tue_mat(tmp_path, capsys):
+    files = [str(p) for p in sorted(TUE.glob("*.mat"))]
+    assert main(["dataset", "import", *files, "--out", str(tmp_path / "tue")]) == 0
+    assert json.loads(capsys.readouterr().out) == {"dataset": str(tmp_path / "tue"), "total_episodes": 4, "fps": 2000.0}
+
+
+@pytest.mark.parametrize("args, words", [
+    (["collect", "--heights", "900", "--out", "d"], ["--heights", "900", "15 to 80 mm"]),
+    (["collect", "--heights", "45", "--text", "B?", "--out", "d"], ["--text", "'?'"]),
+    (["collect", "--task", "wipe", "--tilts", "-3", "--out", "d"], ["--tilts", "-3"]),
+    (["replay", "nowhere"], ["nowhere", "not a dataset"]),
+])
+def test_bad_input(args, words, tmp_path):
+    r = bil(*args, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), lines
+    assert not (tmp_path / "d").exists()
+
+
+def test_bad_files(dataset, tmp_path):
+    # a truncated parquet file
+    broken = tmp_path / "broken"
+    subprocess.run(["cp", "-r", str(dataset), str(broken)], check=True)
+    f = broken / "data/chunk-000/file-000.parquet"
+    f.write_bytes(f.read_bytes()[:300])
+    r = bil("dataset", "info", str(broken))
+    assert r.returncode == 2 and "file-000.parquet" in r.stderr and "truncated" in r.stderr
+    # a CSV with a missing column
+    (tmp_path / "log.csv").write_text("time_s,follower_j1_pos\n0,0\n0.001,0\n")
+    r = bil("dataset", "import", str(tmp_path / "log.csv"), "--joints", "1", "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and "log.csv: missing column 'follower_j1_vel'" in r.stderr
+    assert not (tmp_path / "c").exists()
+    # a dataset of another rate where 1000 Hz is required
+    main(["dataset", "import", *map(str, sorted(TUE.glob("*.mat"))[:1]), "--out", str(tmp_path / "tue")])
+    r = bil("replay", str(tmp_path / "tue"))
+    assert r.returncode == 2 and "fps is 2000, this command needs 1000" in r.stderr
+    # an episode that does not exist
+    r = bil("replay", str(dataset), "--episode", "7")
+    assert r.returncode == 2 and "--episode 7" in r.stderr
