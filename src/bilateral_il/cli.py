@@ -257,6 +257,70 @@ def cmd_dataset(args) -> int:
     return 0
 
 
+TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
+                    "modules": int}
+
+
+def cmd_train(args) -> int:
+    from .data import load_dataset
+    from .training import RunError, TrainConfig, layer_configs, train_layer
+    from .training.runs import copy_lower, write_hierarchy_manifest
+
+    settings = {}
+    if args.config:
+        try:
+            settings = json.loads(Path(args.config).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise UsageError(f"--config {args.config}: {e}") from None
+    pick = lambda name, default=None: getattr(args, name) if getattr(args, name) is not None else settings.get(name, default)  # noqa: E731
+    model, scheme = pick("model"), pick("scheme", "f2fl")
+    if model is None:
+        raise UsageError("--model is required (lstm, mtrnn, cwrnn, fsrnn, prop1, prop2)")
+    ar = pick("ar", 1)
+    if ar < 1:
+        raise UsageError(f"--ar {ar}: the autoregressive number must be an integer >= 1")
+    if scheme == "f2l" and ar != 1:
+        raise UsageError(f"--ar {ar} with --scheme f2l: F2L feeds nothing back (teacher forcing), so --ar must be 1")
+    if model == "mtrnn" and scheme == "f2fl":
+        raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
+    if args.layer and model not in ("prop1", "prop2"):
+        raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
+    episodes = _dataset_error(load_dataset, args.data)
+    n_joints = episodes[0].n_joints
+    sizes = {k: pick(k) for k in TRAIN_SIZE_FLAGS if pick(k) is not None}
+    upper_sizes = {"hidden": pick("upper_hidden")} if pick("upper_hidden") is not None else {}
+    try:
+        layers = layer_configs(model, scheme, n_joints, sizes, upper_sizes)
+    except (RunError, ValueError, TypeError) as e:
+        raise UsageError(str(e)) from None
+    run = Path(args.out)
+    want = ["model"] if "model" in layers else ([args.layer] if args.layer else ["upper", "lower"])
+    if args.lower_from:
+        if model not in ("prop1", "prop2"):
+            raise UsageError("--lower-from applies to prop1 and prop2")
+        _dataset_error(copy_lower, Path(args.lower_from), run, model, args.force)
+        want = [w for w in want if w != "lower"]
+    results = {}
+    for name in want:
+        model_cfg, grid = layers[name]
+        layer_ar = pick("upper_ar", ar) if name == "upper" else ar
+        try:
+            cfg = TrainConfig(epochs=pick("epochs", 100), ar=layer_ar, lr=pick("lr", 3e-3), batch_size=pick("batch_size", 16),
+                              chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every", 10), seed=args.seed,
+                              val_fraction=pick("val_fraction", 0.2))
+            layer_dir = run if name == "model" else run / name
+            results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, str(args.data), args.force and not args.lower_from,
+                                        not args.quiet, args.stop_after_epoch)
+        except RunError as e:
+            raise UsageError(str(e)) from None
+        except ValueError as e:
+            raise UsageError(f"--data {args.data}: {e}") from None
+    if "model" not in layers:
+        write_hierarchy_manifest(run, model, scheme, args.lower_from)
+    print(json.dumps(results if len(results) != 1 else next(iter(results.values())), indent=2))
+    return 0
+
+
 def cmd_sim_check(args) -> int:
     from .control import preset
     from .evaluation.sim_check import run_checks
@@ -373,6 +437,41 @@ def build_parser() -> argparse.ArgumentParser:
     for p_ in (info, plot, imp, exp):
         p_.add_argument("--seed", type=int, default=0, help="random seed (export: the train/valid split)")
     ds.set_defaults(func=cmd_dataset)
+
+    tr = sub.add_parser("train", help="train a model (any core, scheme, autoregressive number; or one layer)",
+                        description="Train one model on a dataset: an LSTM, MTRNN, CW-RNN or FS-RNN with the F2L, "
+                                    "FL2FL or F2FL scheme, or a layer of the paper's hierarchies (prop1, prop2). "
+                                    "The run folder gets config.json, normaliser.json, checkpoints/ (every "
+                                    "--checkpoint-every epochs, all kept), losses.csv, metrics.json and loss.png. "
+                                    "Running the same command again resumes from the last checkpoint.")
+    tr.add_argument("--data", required=True, help="dataset folder")
+    tr.add_argument("--model", choices=("lstm", "mtrnn", "cwrnn", "fsrnn", "prop1", "prop2"))
+    tr.add_argument("--scheme", choices=("f2l", "fl2fl", "f2fl"), default=None, help="default f2fl")
+    tr.add_argument("--layer", choices=("upper", "lower"), help="train one layer of prop1/prop2 (default both)")
+    tr.add_argument("--lower-from", help="reuse the lower layer of another prop run (RUN2)")
+    tr.add_argument("--ar", type=int, default=None, help="autoregressive number N (default 1)")
+    tr.add_argument("--upper-ar", type=int, default=None, help="N of the upper layer when both train (default --ar)")
+    tr.add_argument("--epochs", type=_positive_int, default=None, help="default 100")
+    tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 3e-3)")
+    tr.add_argument("--batch-size", type=_positive_int, default=None, help="sequences per batch (default 16)")
+    tr.add_argument("--chunk", type=_positive_int, default=None, help="truncated-BPTT chunk in model steps")
+    tr.add_argument("--checkpoint-every", type=_positive_int, default=None, help="epochs (default 10)")
+    tr.add_argument("--val-fraction", type=float, default=None, help="validation episodes share (default 0.2)")
+    for flag, kind in TRAIN_SIZE_FLAGS.items():
+        tr.add_argument(f"--{flag.replace('_', '-')}", type=kind, default=None,
+                        help={"hidden": "node size (LSTM, CW-RNN, FS-RNN, lower layer)", "layers": "LSTM cells",
+                              "fast": "MTRNN fast context units", "slow": "MTRNN slow context units",
+                              "tau_fast": "MTRNN fast time constant", "tau_slow": "MTRNN slow time constant",
+                              "modules": "CW-RNN modules"}[flag])
+    tr.add_argument("--upper-hidden", type=int, default=None, help="node size of the upper layer")
+    tr.add_argument("--config", help="JSON file with any of these options (flags win)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", required=True, help="run folder")
+    tr.add_argument("--force", action="store_true", help="replace an existing run instead of resuming it")
+    tr.add_argument("--quiet", action="store_true")
+    tr.add_argument("--stop-after-epoch", type=_positive_int, default=None,
+                    help="stop at the first checkpoint at or after this epoch (train in slices; run again to resume)")
+    tr.set_defaults(func=cmd_train)
 
     sim = sub.add_parser("sim", help="simulator checks", description="Checks of the simulated rig.")
     sim_sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", parser_class=_Parser)

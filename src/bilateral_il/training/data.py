@@ -1,0 +1,52 @@
+"""From decimated, normalised sequences to a model's tensors: inputs, targets, validity and goals."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..models import GoalSpec, Scheme
+
+
+def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
+    """(T, G): at step t the goal is read at the last refresh t_r = period·⌊t/period⌋, clamped at the end:
+    Proposed I: F(t_r + 20); Proposed II: θ_f(t_r + 10), θ_f(t_r + 20), θ_f(t_r + 30), θ_f(t_r + 40)."""
+    channels, offsets = goal.channels_and_offsets(n_joints)
+    T = len(s)
+    t_r = (np.arange(T) // goal.period) * goal.period
+    return np.concatenate([s[np.minimum(t_r + o, T - 1)][:, channels] for o in offsets], axis=1)
+
+
+def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, grid: int = 1,
+                  goal: GoalSpec | None = None) -> dict[str, torch.Tensor]:
+    """Pad to the longest sequence; `valid` marks (step, output) pairs whose target exists."""
+    seqs = [s[::grid] for s in sequences]
+    T = max(len(s) for s in seqs)
+    S = len(seqs)
+    inputs = np.zeros((S, T, scheme.d_in), np.float32)
+    targets = np.zeros((S, T, scheme.d_out), np.float32)
+    valid = np.zeros((S, T, scheme.d_out), bool)
+    goals = np.zeros((S, T, goal.dim(n_joints)), np.float32) if goal else None
+    for i, s in enumerate(seqs):
+        n = len(s)
+        inputs[i, :n] = s[:, list(scheme.inputs)]
+        for j, (h, c) in enumerate(scheme.targets):
+            targets[i, :n - h, j] = s[h:, c]
+            valid[i, :n - h, j] = True
+        if goal is not None:
+            goals[i, :n] = goal_sequence(s, goal, n_joints)
+    out = {"inputs": torch.from_numpy(inputs), "targets": torch.from_numpy(targets), "valid": torch.from_numpy(valid)}
+    if goals is not None:
+        out["goals"] = torch.from_numpy(goals)
+    return out
+
+
+def hold_baseline_loss(sequences: list[np.ndarray], scheme: Scheme, grid: int = 1) -> float:
+    """MSE of predicting "no change": every target s_{t+h}[c] by s_t[c]."""
+    err, count = 0.0, 0
+    for s in (q[::grid] for q in sequences):
+        for h, c in scheme.targets:
+            d = s[h:, c] - s[:-h, c]
+            err += float(np.sum(d * d))
+            count += len(d)
+    return err / max(count, 1)

@@ -1,0 +1,192 @@
+"""Run folders: one trained layer per folder (config.json, normaliser.json, checkpoints/, last.pt, losses.csv,
+metrics.json, loss.png); a hierarchy keeps its layers in RUN/upper and RUN/lower under one RUN/config.json."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data import Episode
+from ..data.preprocess import MinMaxNormaliser, decimate, split_episodes
+from ..io import atomic_path, write_json
+from ..models import GOALS, UPPER, BilateralModel, ModelConfig
+from .data import hold_baseline_loss, model_tensors
+from .trainer import TrainConfig, evaluate, train
+
+FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
+HIERARCHIES = ("prop1", "prop2")
+DEFAULT_SIZES = {"lstm": {"hidden": 100, "layers": 1}, "mtrnn": {"fast": 100, "slow": 20, "tau_fast": 10.0,
+                                                                   "tau_slow": 150.0},
+                 "cwrnn": {"hidden": 120, "modules": 4}, "fsrnn": {"hidden": 100, "slow_period": 20}}
+
+
+class RunError(ValueError):
+    """A run folder that cannot be used as asked; the message says why."""
+
+
+def split_sequences(episodes: list[Episode], val_fraction: float, seed: int):
+    """Decimated sequences (all phases) of the training and validation episodes, split by episode."""
+    train_ids, val_ids = split_episodes(len(episodes), val_fraction, np.random.default_rng(seed))
+    seqs = lambda ids: [s for i in ids for s in decimate(episodes[i])]  # noqa: E731
+    return seqs(train_ids), seqs(val_ids), train_ids, val_ids
+
+
+def _checkpoint(model, optimiser, epoch: int, history: list[dict]) -> bytes:
+    buf = io.BytesIO()
+    torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(), "epoch": epoch,
+                "history": history}, buf)
+    return buf.getvalue()
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def _write_losses(path: Path, history: list[dict]) -> None:
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=["epoch", "train_loss", "val_loss", "wall_s"])
+    w.writeheader()
+    w.writerows(history)
+    with atomic_path(path) as tmp:
+        tmp.write_text(out.getvalue())
+
+
+def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig,
+                grid: int = 1, data_source: str = "", force: bool = False, progress: bool = True,
+                stop_after_epoch: int | None = None) -> dict:
+    """Train (or resume) one layer in layer_dir; returns its metrics."""
+    layer_dir = Path(layer_dir)
+    config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
+              "n_joints": model_cfg.n_joints}
+    if force and layer_dir.exists():
+        shutil.rmtree(layer_dir)
+    last = layer_dir / "last.pt"
+    if (layer_dir / "config.json").exists():  # resume only the same run, possibly to more epochs
+        old = json.loads((layer_dir / "config.json").read_text())
+        same = lambda d: {k: v for k, v in d.items() if k not in ("train", "train_episodes", "val_episodes")}  # noqa: E731
+        no_epochs = lambda d: {k: v for k, v in d.items() if k != "epochs"}  # noqa: E731
+        if same(old) != same(json.loads(json.dumps(config))):
+            raise RunError(f"{layer_dir}: holds a run with another model or data; pass --force to replace it")
+        if no_epochs(old["train"]) != no_epochs(cfg.to_dict()):
+            raise RunError(f"{layer_dir}: holds a run with other training settings; pass --force to replace it")
+    train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
+    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints)
+    scheme_model = BilateralModel(model_cfg)  # validates the config before anything is written
+    del scheme_model
+    layer_dir.mkdir(parents=True, exist_ok=True)
+    write_json(layer_dir / "config.json", config | {"train_episodes": train_ids, "val_episodes": val_ids})
+    normaliser.save(layer_dir / "normaliser.json")
+    norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
+    torch.manual_seed(cfg.seed)
+    model = BilateralModel(model_cfg)
+    train_data = model_tensors(norm(train_seqs), model.scheme, model_cfg.n_joints, grid, model_cfg.goal)
+    val_data = model_tensors(norm(val_seqs), model.scheme, model_cfg.n_joints, grid, model_cfg.goal)
+    hold = hold_baseline_loss(norm(val_seqs), model.scheme, grid)
+
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    start, history = 0, []
+    if last.exists():
+        state = torch.load(last, weights_only=False)
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        start, history = state["epoch"], state["history"]
+
+    def on_epoch(epoch, train_loss, val_loss, wall, opt):
+        history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": "" if val_loss is None else val_loss,
+                        "wall_s": wall})
+        if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs:
+            blob = _checkpoint(model, opt, epoch, history)
+            _write_bytes(layer_dir / "checkpoints" / f"epoch-{epoch:06d}.pt", blob)
+            _write_bytes(last, blob)
+            _write_losses(layer_dir / "losses.csv", history)
+            if stop_after_epoch is not None and epoch >= stop_after_epoch:
+                raise _Stop()
+
+    if start < cfg.epochs:
+        try:
+            train(model, train_data, val_data, cfg, start, optimiser, on_epoch, progress)
+        except _Stop:
+            return {"stopped_after_epoch": history[-1]["epoch"]}
+    model.eval()
+    metrics = {"val_loss": evaluate(model, val_data, cfg.ar), "val_loss_teacher_forced": evaluate(model, val_data, 1),
+               "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
+               "epochs": cfg.epochs, "ar": cfg.ar, "train_sequences": len(train_seqs), "val_sequences": len(val_seqs)}
+    write_json(layer_dir / "metrics.json", metrics)
+    loss_figure(layer_dir / "loss.png", history, hold, str(layer_dir))
+    return metrics
+
+
+class _Stop(Exception):
+    pass
+
+
+def loss_figure(path: Path, history: list[dict], hold: float, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ep = [h["epoch"] for h in history]
+    ax.semilogy(ep, [h["train_loss"] for h in history], label="train")
+    val = [(h["epoch"], h["val_loss"]) for h in history if h["val_loss"] != ""]
+    if val:
+        ax.semilogy(*zip(*val), "o-", label="validation")
+    ax.axhline(hold, color="0.5", ls="--", label="hold last state (val)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (normalised)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+
+
+def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict):
+    """(name, ModelConfig, grid) for each layer a --model trains: one for a flat core, upper and lower for a
+    hierarchy."""
+    if model in FLAT_CORES:
+        return {"model": (ModelConfig(model, scheme, n_joints, DEFAULT_SIZES[model] | sizes), 1)}
+    if model not in HIERARCHIES:
+        raise RunError(f"unknown --model {model!r}: expected one of {', '.join(FLAT_CORES + HIERARCHIES)}")
+    if scheme not in ("f2fl", "fl2fl"):
+        raise RunError(f"a {model} lower layer is F2FL or FL2FL (paper §III-B/C), got --scheme {scheme}")
+    upper_scheme, grid = UPPER[model]
+    upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes)
+    lower = ModelConfig("lstm", scheme, n_joints, DEFAULT_SIZES["lstm"] | sizes, GOALS[model])
+    return {"upper": (upper, grid), "lower": (lower, 1)}
+
+
+def write_hierarchy_manifest(run: Path, model: str, scheme: str, lower_from: str | None = None) -> None:
+    manifest_path = run / "config.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    manifest.update({"kind": "hierarchy", "model": model, "scheme": scheme, "layers": {"upper": "upper", "lower": "lower"},
+                     "written": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    if lower_from:
+        manifest["lower_from"] = lower_from
+    write_json(manifest_path, manifest)
+
+
+def copy_lower(src_run: Path, dst_run: Path, model: str, force: bool) -> None:
+    """Reuse a trained lower layer (paper experiment 3): copy SRC/lower into DST/lower."""
+    src = Path(src_run) / "lower"
+    if not (src / "metrics.json").exists():
+        raise RunError(f"--lower-from {src_run}: no trained lower layer in {src}")
+    manifest = json.loads((Path(src_run) / "config.json").read_text())
+    if manifest.get("model") != model:
+        raise RunError(f"--lower-from {src_run}: its lower layer belongs to {manifest.get('model')}, not {model}")
+    dst = Path(dst_run) / "lower"
+    if dst.exists():
+        if not force:
+            raise RunError(f"{dst} exists; pass --force to replace it")
+        shutil.rmtree(dst)
+    shutil.copytree(src, dst)

@@ -1,0 +1,114 @@
+"""Training with the autoregressive number: seed → data → model → optimiser → loop → save (paper §II-F).
+
+Full-sequence BPTT (chunk = None) or chunked BPTT that carries the recurrent state, the last prediction and the
+step counter t across chunks. Adam. Checkpoints every K epochs, all kept; a killed run resumes from its last
+checkpoint and ends with the same weights as an uninterrupted one (the batch order of epoch e is drawn from
+(seed, e), not from a running generator).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ..models import BilateralModel
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 100
+    ar: int = 1
+    """N, the autoregressive number: ground truth when t mod N == 0, the model's own prediction otherwise."""
+    lr: float = 3e-3
+    batch_size: int = 16
+    chunk: int | None = 100
+    """BPTT chunk in model steps (one Adam update per chunk, state and t carried on); None back-propagates
+    through the whole sequence."""
+    checkpoint_every: int = 10
+    seed: int = 0
+    val_fraction: float = 0.2
+    grad_clip: float | None = 1.0
+    """Deviation (option): global gradient-norm clipping; the paper does not say. None turns it off."""
+
+    def __post_init__(self):
+        if self.ar < 1:
+            raise ValueError(f"the autoregressive number must be >= 1, got {self.ar}")
+        if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
+            raise ValueError(f"epochs {self.epochs}, batch_size {self.batch_size} and checkpoint_every "
+                             f"{self.checkpoint_every} must be >= 1")
+        if self.chunk is not None and self.chunk < 1:
+            raise ValueError(f"chunk must be >= 1 or None, got {self.chunk}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    v = valid.float()
+    return ((pred - target) ** 2 * v).sum() / v.sum().clamp_min(1.0)
+
+
+def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None, optimiser=None,
+                  grad_clip: float | None = None) -> float:
+    """One pass over a batch of sequences; with an optimiser, one update per chunk. Returns the mean loss."""
+    inputs, targets, valid, goals = batch["inputs"], batch["targets"], batch["valid"], batch.get("goals")
+    B, T, _ = inputs.shape
+    chunk = T if chunk is None else chunk
+    state, previous = model.init_state(B), None
+    total, weight = 0.0, 0.0
+    for t0 in range(0, T, chunk):
+        sl = slice(t0, min(T, t0 + chunk))
+        g = None if goals is None else goals[:, sl]
+        pred, state, previous = model.unroll(inputs[:, sl], state, t0, ar, g, previous)
+        loss = masked_mse(pred, targets[:, sl], valid[:, sl])
+        w = float(valid[:, sl].sum())
+        if optimiser is not None and w > 0:
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            if grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+            optimiser.step()
+            state = tuple(s.detach() for s in state)  # truncated BPTT: the state and t carry on, the graph does not
+            previous = previous.detach()
+        total += float(loss.detach()) * w
+        weight += w
+    return total / max(weight, 1.0)
+
+
+def batches(n: int, batch_size: int, seed: int, epoch: int) -> list[np.ndarray]:
+    order = np.random.default_rng([seed, epoch]).permutation(n)
+    return [order[i:i + batch_size] for i in range(0, n, batch_size)]
+
+
+def evaluate(model: BilateralModel, data: dict, ar: int) -> float:
+    with torch.no_grad():
+        return run_sequences(model, data, ar, None)
+
+
+def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainConfig, start_epoch: int = 0,
+          optimiser: torch.optim.Optimizer | None = None, on_epoch=None, progress: bool = True) -> torch.optim.Optimizer:
+    """Epochs start_epoch+1 … cfg.epochs. on_epoch(epoch, train_loss, val_loss or None, wall_s, optimiser) is
+    called after each (the caller writes logs and checkpoints)."""
+    optimiser = optimiser or torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    n = train_data["inputs"].shape[0]
+    bar = tqdm(range(start_epoch + 1, cfg.epochs + 1), initial=start_epoch, total=cfg.epochs, desc="train",
+               unit="epoch", disable=not progress)
+    for epoch in bar:
+        t0 = time.perf_counter()
+        model.train()
+        losses = [run_sequences(model, {k: v[idx] for k, v in train_data.items()}, cfg.ar, cfg.chunk, optimiser,
+                                cfg.grad_clip) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
+        train_loss = float(np.mean(losses))
+        val_loss = None
+        if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs:
+            model.eval()
+            val_loss = evaluate(model, val_data, cfg.ar)
+        wall = time.perf_counter() - t0
+        bar.set_postfix(loss=f"{train_loss:.2e}", val=f"{val_loss:.2e}" if val_loss is not None else "-")
+        if on_epoch is not None:
+            on_epoch(epoch, train_loss, val_loss, wall, optimiser)
+    return optimiser
