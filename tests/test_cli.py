@@ -59,9 +59,3 @@ def test_sim_check_prints_json_with_a_flag_per_test():
     assert set(out) == {"T1", "T2", "T3", "T5", "T6", "writing", "passed"}
     assert all("passed" in out[k] for k in ("T1", "T2", "T3", "T5", "T6"))
     assert r.returncode == (0 if out["passed"] else 1) and out["passed"]
-
-
-def test_bench_json():
-    r = bil("bench", "--json")
-    assert r.returncode == 0
-    assert json.loads(r.stdout)["sim_realtime_factor"] > 0

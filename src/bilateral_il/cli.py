@@ -321,6 +321,25 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from .data import load_dataset
+    from .training import TrainConfig
+    from .training.tune import tune
+
+    if args.ar < 1:
+        raise UsageError(f"--ar {args.ar}: the autoregressive number must be an integer >= 1")
+    if args.model == "mtrnn" and args.scheme == "f2fl":
+        raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
+    episodes = _dataset_error(load_dataset, args.data)
+    cfg = TrainConfig(epochs=args.epochs, ar=args.ar, checkpoint_every=args.checkpoint_every, seed=args.seed,
+                      batch_size=args.batch_size, chunk=args.chunk)
+    name = args.study_name or f"{args.model}-{args.scheme}-ar{args.ar}"
+    result = _dataset_error(tune, episodes, args.model, args.scheme, args.layer, cfg, args.trials, Path(args.out),
+                            args.storage, name, not args.quiet)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
 def cmd_sim_check(args) -> int:
     from .control import preset
     from .evaluation.sim_check import run_checks
@@ -472,6 +491,27 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--stop-after-epoch", type=_positive_int, default=None,
                     help="stop at the first checkpoint at or after this epoch (train in slices; run again to resume)")
     tr.set_defaults(func=cmd_train)
+
+    tu = sub.add_parser("tune", help="Optuna search over a model's hyper-parameters",
+                        description="Search node sizes, cells, modules and time constants with Optuna (TPE, median "
+                                    "pruning). Objective: validation loss of free-running prediction. Workers that "
+                                    "share --storage and --study-name cooperate and complete --trials in total.")
+    tu.add_argument("--data", required=True)
+    tu.add_argument("--model", required=True, choices=("lstm", "mtrnn", "cwrnn", "fsrnn", "prop1", "prop2"))
+    tu.add_argument("--scheme", choices=("f2l", "fl2fl", "f2fl"), default="f2fl")
+    tu.add_argument("--layer", choices=("upper", "lower"), help="for prop1/prop2 (default lower)")
+    tu.add_argument("--ar", type=int, default=1)
+    tu.add_argument("--epochs", type=_positive_int, default=30, help="epochs per trial (default 30)")
+    tu.add_argument("--checkpoint-every", type=_positive_int, default=5, help="pruning checks (default every 5)")
+    tu.add_argument("--batch-size", type=_positive_int, default=16)
+    tu.add_argument("--chunk", type=_positive_int, default=100)
+    tu.add_argument("--trials", type=_positive_int, default=20, help="trials in the study, all workers together")
+    tu.add_argument("--storage", help="SQLAlchemy URL (default sqlite:///OUT/study.db), e.g. postgresql://…")
+    tu.add_argument("--study-name", help="default MODEL-SCHEME-arN")
+    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("--out", required=True, help="folder for the trials' runs (and the default SQLite study)")
+    tu.add_argument("--quiet", action="store_true")
+    tu.set_defaults(func=cmd_tune)
 
     sim = sub.add_parser("sim", help="simulator checks", description="Checks of the simulated rig.")
     sim_sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", parser_class=_Parser)

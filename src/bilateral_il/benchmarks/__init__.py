@@ -6,6 +6,7 @@ import os
 from contextlib import contextmanager
 
 from .sim import sim_realtime_factor
+from .train import train_steps_per_s
 
 
 @contextmanager
@@ -23,6 +24,15 @@ def one_core():
 
 
 def run_benchmarks(seed: int = 0) -> dict:
-    with one_core():
-        sim = sim_realtime_factor(seed)
-    return {"sim_realtime_factor": sim["realtime_factor"], "sim": sim}
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with one_core():
+            sim = sim_realtime_factor(seed)
+            train = train_steps_per_s(seed)
+    finally:
+        torch.set_num_threads(threads)
+    return {"sim_realtime_factor": sim["realtime_factor"], "train_steps_per_s": train, "sim": sim,
+            "train": {"batch": 64, "ar": 20, "steps": 100, "sizes": "paper experiment 2 (spec-models §6)"}}

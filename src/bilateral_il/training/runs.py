@@ -21,6 +21,7 @@ from .data import hold_baseline_loss, model_tensors
 from .trainer import TrainConfig, evaluate, train
 
 FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
+FREE_RUNNING = 10**9  # an autoregressive number no sequence reaches: ground truth at t = 0 only
 HIERARCHIES = ("prop1", "prop2")
 DEFAULT_SIZES = {"lstm": {"hidden": 100, "layers": 1}, "mtrnn": {"fast": 100, "slow": 20, "tau_fast": 10.0,
                                                                    "tau_slow": 150.0},
@@ -61,7 +62,7 @@ def _write_losses(path: Path, history: list[dict]) -> None:
 
 def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig,
                 grid: int = 1, data_source: str = "", force: bool = False, progress: bool = True,
-                stop_after_epoch: int | None = None) -> dict:
+                stop_after_epoch: int | None = None, report=None) -> dict:
     """Train (or resume) one layer in layer_dir; returns its metrics."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
@@ -107,6 +108,8 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
             _write_bytes(layer_dir / "checkpoints" / f"epoch-{epoch:06d}.pt", blob)
             _write_bytes(last, blob)
             _write_losses(layer_dir / "losses.csv", history)
+            if report is not None:  # e.g. Optuna's pruning: may raise to end the run
+                report(epoch, val_loss)
             if stop_after_epoch is not None and epoch >= stop_after_epoch:
                 raise _Stop()
 
@@ -117,6 +120,7 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
             return {"stopped_after_epoch": history[-1]["epoch"]}
     model.eval()
     metrics = {"val_loss": evaluate(model, val_data, cfg.ar), "val_loss_teacher_forced": evaluate(model, val_data, 1),
+               "val_loss_free_running": evaluate(model, val_data, FREE_RUNNING),
                "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
                "epochs": cfg.epochs, "ar": cfg.ar, "train_sequences": len(train_seqs), "val_sequences": len(val_seqs)}
     write_json(layer_dir / "metrics.json", metrics)
@@ -154,6 +158,11 @@ def loss_figure(path: Path, history: list[dict], hold: float, title: str) -> Non
 def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict):
     """(name, ModelConfig, grid) for each layer a --model trains: one for a flat core, upper and lower for a
     hierarchy."""
+    core = model if model in FLAT_CORES else "lstm"
+    wrong = sorted(set(sizes) - set(DEFAULT_SIZES[core]))
+    if wrong:
+        raise RunError(f"--{wrong[0].replace('_', '-')} does not apply to --model {model} (its sizes: "
+                       f"{', '.join('--' + k.replace('_', '-') for k in DEFAULT_SIZES[core])})")
     if model in FLAT_CORES:
         return {"model": (ModelConfig(model, scheme, n_joints, DEFAULT_SIZES[model] | sizes), 1)}
     if model not in HIERARCHIES:

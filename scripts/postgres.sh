@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Install (Debian's package) and start a local PostgreSQL server for the tests that run many `bil tune` workers on
+# one Optuna study; prints the SQLAlchemy URL. Needs root (CI and these machines run as root).
+set -euo pipefail
+if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then
+  apt-get update -qq >/dev/null
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+fi
+version=$(ls /usr/lib/postgresql | sort -n | tail -1)
+if ! pg_lsclusters -h 2>/dev/null | grep -q "^$version main"; then
+  pg_createcluster "$version" main >/dev/null
+fi
+pg_ctlcluster "$version" main start 2>/dev/null || true
+for _ in $(seq 30); do pg_isready -q && break; sleep 1; done
+su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname='bil'\"" | grep -q 1 || \
+  su postgres -c "psql -qc \"CREATE USER bil WITH PASSWORD 'bil'\""
+su postgres -c "psql -qtAc \"SELECT 1 FROM pg_database WHERE datname='bil'\"" | grep -q 1 || \
+  su postgres -c "psql -qc \"CREATE DATABASE bil OWNER bil\""
+echo "postgresql+psycopg2://bil:bil@localhost:5432/bil"

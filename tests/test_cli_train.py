@@ -1,0 +1,99 @@
+"""`bil train`, `bil tune` and `bil bench` at tiny sizes, and their bad-input errors."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from bilateral_il.cli import main
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "d"
+    assert main(["collect", "--text", "L", "--heights", "40,50", "--repetitions", "1", "--episodes-per-condition", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def bil(*args):
+    return subprocess.run([sys.executable, "-m", "bilateral_il.cli", *args], capture_output=True, text=True)
+
+
+SIZES = {"lstm": ["--hidden", "16"], "mtrnn": ["--fast", "16", "--slow", "4"], "cwrnn": ["--hidden", "16", "--modules", "4"],
+         "fsrnn": ["--hidden", "16"]}
+
+
+@pytest.mark.parametrize("model, scheme", [("lstm", "f2fl"), ("mtrnn", "f2l"), ("cwrnn", "fl2fl"), ("fsrnn", "f2fl")])
+def test_each_core_trains_into_a_run_folder(data, tmp_path, model, scheme, capsys):
+    run = tmp_path / "run"
+    ar = "1" if scheme == "f2l" else "5"
+    assert main(["train", "--data", str(data), "--model", model, "--scheme", scheme, "--ar", ar, "--epochs", "2",
+                 "--checkpoint-every", "1", *SIZES[model], "--out", str(run), "--quiet"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["val_loss"] > 0 and metrics["hold_baseline_val_loss"] > 0
+    for f in ("config.json", "normaliser.json", "losses.csv", "metrics.json", "loss.png", "checkpoints/epoch-000002.pt"):
+        assert (run / f).exists(), f
+
+
+def test_hierarchy_layers_share_a_run_and_a_lower_layer_can_be_reused(data, tmp_path, capsys):
+    run = tmp_path / "p2"
+    common = ["--data", str(data), "--model", "prop2", "--scheme", "f2fl", "--epochs", "1", "--hidden", "16",
+              "--upper-hidden", "16", "--quiet"]
+    assert main(["train", *common, "--layer", "upper", "--ar", "5", "--out", str(run)]) == 0
+    assert main(["train", *common, "--layer", "lower", "--out", str(run)]) == 0
+    manifest = json.loads((run / "config.json").read_text())
+    assert manifest["kind"] == "hierarchy" and manifest["model"] == "prop2"
+    assert (run / "upper/metrics.json").exists() and (run / "lower/metrics.json").exists()
+    lower = json.loads((run / "lower/config.json").read_text())["model"]
+    assert lower["goal"] == {"kind": "angles", "period": 10}
+    capsys.readouterr()
+    other = tmp_path / "p2b"
+    assert main(["train", *common, "--out", str(other), "--lower-from", str(run)]) == 0
+    assert (other / "lower/metrics.json").read_text() == (run / "lower/metrics.json").read_text()
+    assert json.loads((other / "config.json").read_text())["lower_from"] == str(run)
+
+
+def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
+    run = tmp_path / "r"
+    args = ["train", "--data", str(data), "--model", "lstm", "--epochs", "2", "--hidden", "8", "--out", str(run), "--quiet"]
+    assert main(args) == 0
+    first = (run / "losses.csv").read_text()
+    assert main(args) == 0  # nothing left to do: the same history
+    assert (run / "losses.csv").read_text() == first
+    assert main([*args[:-3], "--epochs", "3", "--out", str(run), "--quiet"]) == 0  # more epochs: resumes at 3
+    assert (run / "losses.csv").read_text().startswith(first.rstrip("\n").split("\n")[0])
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--model", "mtrnn", "--scheme", "f2fl"], ["mtrnn", "f2fl", "equal input and output"]),
+    (["--model", "lstm", "--ar", "0"], ["--ar 0", ">= 1"]),
+    (["--model", "lstm", "--scheme", "f2l", "--ar", "5"], ["f2l", "--ar must be 1"]),
+    (["--model", "lstm", "--layer", "upper"], ["--layer", "prop1 and prop2"]),
+    (["--model", "prop1", "--scheme", "f2l"], ["F2FL or FL2FL"]),
+    (["--model", "lstm", "--modules", "4"], ["--modules", "does not apply"]),
+])
+def test_bad_train_input(data, tmp_path, args, words):
+    r = bil("train", "--data", str(data), *args, "--out", str(tmp_path / "x"))
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert "\n" not in line and all(w in line for w in words), line
+
+
+def test_dataset_without_the_channels(data, tmp_path):
+    broken = tmp_path / "no-action"
+    shutil.copytree(data, broken)
+    info = json.loads((broken / "meta/info.json").read_text())
+    del info["features"]["action"]
+    (broken / "meta/info.json").write_text(json.dumps(info))
+    r = bil("train", "--data", str(broken), "--model", "lstm", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "feature 'action' is missing" in r.stderr
+
+
+def test_bench_reports_training_throughput():
+    r = bil("bench", "--json")
+    out = json.loads(r.stdout)
+    assert out["sim_realtime_factor"] > 0
+    assert set(out["train_steps_per_s"]) >= {"lstm", "cwrnn", "fsrnn", "mtrnn", "prop1-lower", "prop2-upper"}

@@ -1,0 +1,108 @@
+"""The autoregressive number, goal refresh, chunked BPTT and resume."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from bilateral_il.data import Episode
+from bilateral_il.models import GOALS, BilateralModel, ModelConfig
+from bilateral_il.training import TrainConfig, train_layer
+from bilateral_il.training.data import goal_sequence, model_tensors
+from bilateral_il.training.trainer import run_sequences
+
+
+class Probe(torch.nn.Module):
+    """A core that records its inputs and predicts 100 + t in every channel."""
+
+    def __init__(self, d_in, d_out):
+        super().__init__()
+        self.d_out, self.seen = d_out, []
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def init_state(self, batch):
+        return (torch.zeros(batch, 1),)
+
+    def step(self, x, state, t):
+        self.seen.append((t, x.clone()))
+        return torch.full((x.shape[0], self.d_out), 100.0 + t) + self.w, state
+
+
+@pytest.mark.parametrize("N", [1, 5, 20])
+def test_autoregressive_feeding_rule(N):
+    """Ground truth when t mod N == 0, else the previous step's prediction, for the fed-back (F) channels only."""
+    model = BilateralModel(ModelConfig("lstm", "f2fl", 1))
+    model.core = Probe(3, 6)
+    T = 41
+    inputs = torch.arange(T, dtype=torch.float32)[None, :, None].repeat(1, 1, 3)  # ground truth = t
+    model.unroll(inputs, model.init_state(1), 0, N)
+    for t, x in model.core.seen:
+        expected = float(t) if t % N == 0 else 100.0 + (t - 1)
+        assert torch.all(x == expected), (N, t, x)
+
+
+def test_t_is_carried_across_chunks():
+    """Chunked and whole-sequence passes give the same loss: the state, the last prediction and t carry on."""
+    torch.manual_seed(0)
+    model = BilateralModel(ModelConfig("cwrnn", "f2fl", 1, {"hidden": 8, "modules": 4}))
+    seqs = [np.random.default_rng(i).normal(size=(37, 6)).astype(np.float32) for i in range(3)]
+    data = model_tensors(seqs, model.scheme, 1)
+    with torch.no_grad():
+        whole = run_sequences(model, data, 5, None)
+        chunked = run_sequences(model, data, 5, 7)
+    assert chunked == pytest.approx(whole, rel=1e-6)
+
+
+def test_goal_refresh_periods():
+    T = 100
+    s = np.arange(T, dtype=float)[:, None].repeat(6, axis=1)  # channel values = t
+    g1 = goal_sequence(s, GOALS["prop1"], 1)  # F(t_r + 20), t_r = 20⌊t/20⌋
+    assert g1.shape == (T, 3)
+    assert g1[0, 0] == 20 and g1[19, 0] == 20 and g1[20, 0] == 40 and g1[99, 0] == 99  # clamped at the end
+    g2 = goal_sequence(s, GOALS["prop2"], 1)  # θ_f(t_r + 10 … 40), t_r = 10⌊t/10⌋
+    assert g2.shape == (T, 4) and g2[13].tolist() == [20, 30, 40, 50] and g2[9].tolist() == [10, 20, 30, 40]
+
+
+def _episodes(n=4, T=400):
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(n):
+        t = np.arange(T) / 1000
+        f = np.stack([np.sin(2 * np.pi * (0.5 + 0.1 * i) * t + k) for k in range(3)], axis=1)
+        out.append(Episode(1000.0, f + 0.01 * rng.normal(size=f.shape), f * 1.1, "wave"))
+    return out
+
+
+def test_resume_after_a_stop_gives_the_same_weights(tmp_path):
+    eps = _episodes()
+    cfg = TrainConfig(epochs=6, ar=2, checkpoint_every=2, batch_size=8, chunk=5)
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    train_layer(tmp_path / "a", eps, mc, cfg, progress=False)
+    stopped = train_layer(tmp_path / "b", eps, mc, cfg, progress=False, stop_after_epoch=2)
+    assert stopped == {"stopped_after_epoch": 2}
+    assert not (tmp_path / "b/metrics.json").exists()
+    train_layer(tmp_path / "b", eps, mc, cfg, progress=False)
+    a = torch.load(tmp_path / "a/last.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "b/last.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert sorted(p.name for p in (tmp_path / "b/checkpoints").iterdir()) == \
+        ["epoch-000002.pt", "epoch-000004.pt", "epoch-000006.pt"]  # all kept
+    metrics = json.loads((tmp_path / "b/metrics.json").read_text())
+    assert {"val_loss", "hold_baseline_val_loss", "train_seconds"} <= set(metrics)
+    assert (tmp_path / "b/loss.png").exists() and (tmp_path / "b/losses.csv").read_text().count("\n") == 7
+
+
+def test_a_run_with_other_settings_is_not_resumed(tmp_path):
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=1, ar=1), progress=False)
+    with pytest.raises(ValueError, match="other training settings"):
+        train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=1, ar=5), progress=False)
+
+
+def test_training_beats_holding_the_last_state(tmp_path):
+    """A small LSTM F2FL learns the waves below the hold-last-state baseline."""
+    m = train_layer(tmp_path / "r", _episodes(6, 1000), ModelConfig("lstm", "f2fl", 1, {"hidden": 32}),
+                    TrainConfig(epochs=40, ar=1, checkpoint_every=40, batch_size=8, chunk=25), progress=False)
+    assert m["val_loss"] < m["hold_baseline_val_loss"], m

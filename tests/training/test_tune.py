@@ -1,0 +1,54 @@
+"""`bil tune`: Optuna with a real storage; two workers on one PostgreSQL study share the trials."""
+
+import json
+import os
+import subprocess
+import sys
+import uuid
+
+import optuna
+import pytest
+
+from bilateral_il.cli import main
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "d"
+    assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--episodes-per-condition", "3",
+                 "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+TUNE = ["--model", "lstm", "--scheme", "f2fl", "--epochs", "2", "--checkpoint-every", "1", "--quiet"]
+
+
+def test_tune_sqlite_default(small_dataset, tmp_path, capsys):
+    assert main(["tune", "--data", str(small_dataset), *TUNE, "--trials", "3", "--out", str(tmp_path / "t")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["complete_trials"] == 3 and (tmp_path / "t/study.db").exists()
+    study = optuna.load_study(study_name=out["study"], storage=f"sqlite:///{tmp_path / 't/study.db'}")
+    assert all(t.state.is_finished() for t in study.trials)
+    assert {"val_loss", "hold_baseline_val_loss"} <= set(study.best_trial.user_attrs)
+
+
+POSTGRES = os.environ.get("BIL_TEST_POSTGRES_URL")
+
+
+@pytest.mark.skipif(POSTGRES is None, reason="needs a PostgreSQL server: .ci/run starts one (scripts/postgres.sh) "
+                                              "and sets BIL_TEST_POSTGRES_URL")
+def test_two_workers_share_one_postgres_study(small_dataset, tmp_path):
+    name = f"ci-{uuid.uuid4().hex[:8]}"
+    n = 6
+    cmd = [sys.executable, "-m", "bilateral_il.cli", "tune", "--data", str(small_dataset), *TUNE, "--trials", str(n),
+           "--storage", POSTGRES, "--study-name", name]
+    workers = [subprocess.Popen([*cmd, "--out", str(tmp_path / f"w{i}"), "--seed", str(i)], stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True) for i in range(2)]
+    results = [json.loads(w.communicate(timeout=600)[0]) for w in workers]
+    assert all(w.returncode == 0 for w in workers)
+    mine = [set(r["trials_this_worker"]) for r in results]
+    assert mine[0] and mine[1] and not mine[0] & mine[1]  # both worked, no trial twice
+    study = optuna.load_study(study_name=name, storage=POSTGRES)
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == n and sorted(t.number for t in complete) == sorted(mine[0] | mine[1])
+    assert all(t.state.is_finished() for t in study.trials)  # none left running: none lost
