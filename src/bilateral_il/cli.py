@@ -340,6 +340,74 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_eval(args) -> int:
+    from .control import preset
+    from .evaluation.evaluate import evaluate
+    from .runtime.policy import PolicyError
+    from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
+
+    if (args.heights is None) == (args.tilts is None):
+        raise UsageError("give exactly one of --heights MM,... and --tilts DEG,...")
+    if args.heights is not None:
+        for h in args.heights:
+            _checked("--heights", check_range, "--heights", h, PAPER_HEIGHT_RANGE_MM, "mm")
+        conditions = [{"paper_height_mm": h} for h in args.heights]
+    else:
+        for a in args.tilts:
+            _checked("--tilts", check_range, "--tilts", a, TILT_RANGE_DEG, "deg")
+        conditions = [{"tilt_deg": a} for a in args.tilts]
+    checkpoints = args.checkpoints or [args.checkpoint]
+    trajectory = None
+    if args.drive_lower_with:
+        from .data import load_dataset
+        episodes = _dataset_error(load_dataset, args.drive_lower_with, require_fps=1000)
+        from .data.preprocess import decimate
+        trajectory = decimate(episodes[0])[0][:, 0:9:3]  # the follower's angles at the model period
+    out = Path(args.out)
+    _fresh_output(out, args.force, ("eval_info.json",))
+    try:
+        result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
+                          not args.hold, trajectory, not args.quiet)
+    except PolicyError as e:
+        raise UsageError(str(e)) from None
+    print(json.dumps({"aggregated": result["aggregated"],
+                      "per_condition": {k: {kk: v[kk] for kk in ("success_rate", "trials")} for k, v in result["per_condition"].items()}},
+                     indent=2))
+    return 0
+
+
+def cmd_pe(args) -> int:
+    import pyarrow.parquet as pq
+
+    from .data import channel_names, load_dataset
+    from .data.preprocess import decimate
+    from .evaluation.pe import pe_over_time
+    from .evaluation.plots import pe_figure
+
+    episodes = _dataset_error(load_dataset, args.data)
+    trace = Path(args.trial)
+    if not trace.exists():
+        raise UsageError(f"--trial {trace}: no such file (an EVAL/episodes/*.parquet of bil eval)")
+    table = pq.read_table(trace)
+    follower = np.asarray(table.column("observation.state").combine_chunks().flatten().to_numpy()).reshape(-1, 9)
+    names = channel_names(episodes[0].n_joints)
+    wanted = args.channels.split(",")
+    bad = [c for c in wanted if c not in names]
+    if bad:
+        raise UsageError(f"--channels {bad[0]!r} is not a channel; expected some of {', '.join(names)}")
+    run = follower[::20]
+    ref = decimate(episodes[args.episode])[0][:, :3 * episodes[0].n_joints]
+    curves = {}
+    for c in wanted:
+        i = names.index(c)
+        t, s = pe_over_time(run[:, i], ref[:, i], k=args.k, n=args.n, stride=args.stride, alpha=args.alpha, seed=args.seed)
+        curves[c] = (t * 0.02, s)
+    out = Path(args.out)
+    pe_figure(out, curves, f"PE divergence: {trace.name} against training episode {args.episode}")
+    print(json.dumps({c: {"mean": float(np.mean(s)), "max": float(np.max(s))} for c, (_, s) in curves.items()}, indent=2))
+    return 0
+
+
 def cmd_sim_check(args) -> int:
     from .control import preset
     from .evaluation.sim_check import run_checks
@@ -512,6 +580,44 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--out", required=True, help="folder for the trials' runs (and the default SQLite study)")
     tu.add_argument("--quiet", action="store_true")
     tu.set_defaults(func=cmd_tune)
+
+    ev = sub.add_parser("eval", help="autonomous operation of a trained run, judged per condition",
+                        description="The trained model drives the simulated follower (policy at 50 Hz, the "
+                                    "autonomous 4ch law at 1 kHz with the predicted leader state as its command). Each "
+                                    "trial's seed perturbs start pose, sensor noise, paper stiffness and friction. "
+                                    "Writes OUT/eval_info.json, OUT/episodes/*.parquet and OUT/ink-<condition>.png.")
+    ev.add_argument("run", help="a run folder of bil train")
+    ev.add_argument("--heights", type=_floats("--heights"), help="paper heights [mm]")
+    ev.add_argument("--tilts", type=_floats("--tilts"), help="board tilts [deg]")
+    ev.add_argument("--trials", type=_positive_int, default=5)
+    ev.add_argument("--checkpoint", type=int, default=None, help="epoch of the checkpoint (default the last)")
+    ev.add_argument("--checkpoints", type=lambda s: [int(x) for x in s.split(",")], default=None,
+                    help="several epochs: the share that succeed per condition, as the paper's tables")
+    ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower angles drive a Proposed II "
+                                               "lower layer in place of its upper layer (experiment 3)")
+    ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
+    ev.add_argument("--gains", default="sim", choices=("sim", "paper"))
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--out", required=True)
+    ev.add_argument("--force", action="store_true")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=cmd_eval)
+
+    pe = sub.add_parser("pe", help="PE divergence (RuLSIF on Hankel samples) of a run against the training data",
+                        description="The paper's PE-divergence figure: at each time, the symmetric Pearson divergence "
+                                    "between Hankel samples of an autonomous trial and of a training episode, per "
+                                    "channel (RuLSIF, 5-fold CV of σ and λ; Liu's k = 10, n = 50, α = 0.01).")
+    pe.add_argument("--trial", required=True, help="an EVAL/episodes/*.parquet written by bil eval")
+    pe.add_argument("--data", required=True, help="the training dataset")
+    pe.add_argument("--episode", type=int, default=0, help="the training episode to compare with")
+    pe.add_argument("--channels", default="j1.pos,j1.vel,j1.torque")
+    pe.add_argument("--k", type=_positive_int, default=10)
+    pe.add_argument("--n", type=_positive_int, default=50)
+    pe.add_argument("--stride", type=_positive_int, default=10)
+    pe.add_argument("--alpha", type=float, default=0.01)
+    pe.add_argument("--seed", type=int, default=0)
+    pe.add_argument("--out", default="out/pe.png")
+    pe.set_defaults(func=cmd_pe)
 
     sim = sub.add_parser("sim", help="simulator checks", description="Checks of the simulated rig.")
     sim_sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", parser_class=_Parser)

@@ -69,3 +69,17 @@ def episode_figure(path: Path, episode, ink_uv: np.ndarray | None, strokes: list
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
+
+
+def pe_figure(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], title: str) -> None:
+    """PE divergence over time per channel (the paper's Fig. 14-style plot)."""
+    fig, axes = plt.subplots(len(curves), 1, figsize=(7, 2.2 * len(curves)), squeeze=False, sharex=True)
+    for ax, (name, (t, s)) in zip(axes[:, 0], curves.items()):
+        ax.plot(t, s, lw=1)
+        ax.set_ylabel(f"PE {name}", fontsize=8)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

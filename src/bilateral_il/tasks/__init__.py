@@ -2,7 +2,9 @@
 
 from .ink import BOUNCE_GAP_S, BOUNCE_MAX_S, INK_FORCE_N, contact_runs
 from .shape import best_translation, frechet, hausdorff, resample
-from .writing import HAUSDORFF_MAX_MM, LetterJudgement, judge_letters
+from .wiping import judge_wiping
+from .writing import HAUSDORFF_MAX_MM, LetterJudgement, judge_letters, judge_writing
 
 __all__ = ["BOUNCE_GAP_S", "BOUNCE_MAX_S", "HAUSDORFF_MAX_MM", "INK_FORCE_N", "LetterJudgement", "best_translation",
-           "contact_runs", "frechet", "hausdorff", "judge_letters", "resample"]
+           "contact_runs", "frechet", "hausdorff", "judge_letters", "judge_wiping", "judge_writing",
+           "resample"]

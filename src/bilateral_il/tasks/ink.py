@@ -12,6 +12,7 @@ INK_FORCE_N = 0.05
 # as strokes would fail every replay of a good demonstration.
 BOUNCE_MAX_S = 0.06
 BOUNCE_GAP_S = 0.1
+LIFT_TAP_MAX_S = 0.1  # a pen lifted under a 50 Hz command taps the paper for up to five command steps
 # A sliding pen loses contact for single ticks now and then (stick-slip against μ = 0.3; about 1 % of stroke ticks
 # in the demonstrations). A gap this short moves the tip under 0.2 mm at 3 cm/s, less than a ballpoint's 0.5 mm
 # line: it leaves no visible break, so it does not split a stroke.
@@ -38,7 +39,7 @@ def contact_runs(normal_force_n: np.ndarray, dt_s: float = 1e-3) -> list[tuple[i
             i += 1
             stop = runs[i][1]
         # lift-off bounce: a short run just after a stroke ends joins that stroke
-        if merged and (stop - start) * dt_s < BOUNCE_MAX_S and (start - merged[-1][1]) * dt_s < BOUNCE_GAP_S:
+        if merged and (stop - start) * dt_s <= LIFT_TAP_MAX_S and (start - merged[-1][1]) * dt_s < BOUNCE_GAP_S:
             merged[-1] = (merged[-1][0], stop)
         else:
             merged.append((start, stop))

@@ -82,3 +82,28 @@ def judge_letters(ink_uv: np.ndarray, normal_force_n: np.ndarray, letters: list[
         out[-1].reasons.append(f"{len(runs) - next_run} extra pen-down segments after the last letter")
         out[-1].success = False
     return out
+
+
+MEAN_FORCE_RANGE_N = (0.2, 1.5)
+"""Mean pen force while in contact (spec §8.1 point 2): enough to leave ink, below what tears paper."""
+MAX_FORCE_N = 3.0
+"""The Touch's peak force (spec §5.2): more is a crash into the paper, not writing."""
+
+
+def judge_writing(ink_uv: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
+                  dt_s: float = 1e-3) -> dict:
+    """The whole verdict on a writing run: every letter (in order) and the force."""
+    from .ink import INK_FORCE_N  # noqa: PLC0415
+
+    judged = judge_letters(ink_uv, normal_force_n, letters, dt_s)
+    normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
+    down = normal_force_n > INK_FORCE_N
+    mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
+    reasons = [f"letter {j.index + 1} ({j.letter}): {r}" for j in judged for r in j.reasons]
+    if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
+        reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
+    if normal_force_n.max() >= MAX_FORCE_N:
+        reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
+    return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
+            "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in judged],
+            "letters_ok": sum(j.success for j in judged), "letters_total": len(judged)}

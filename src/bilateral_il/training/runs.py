@@ -32,6 +32,15 @@ class RunError(ValueError):
     """A run folder that cannot be used as asked; the message says why."""
 
 
+def task_info(episodes: list[Episode]) -> dict:
+    """What the demonstrations did, for evaluating the trained model on the same task later."""
+    meta = episodes[0].meta
+    conditions = sorted({json.dumps(e.meta.get("condition", {}), sort_keys=True) for e in episodes})
+    return {"kind": meta.get("task_kind"), "text": meta.get("text"), "repetitions": meta.get("repetitions"),
+            "duration_s": float(np.mean([e.duration_s for e in episodes])),
+            "trained_conditions": [json.loads(c) for c in conditions], "task": episodes[0].task}
+
+
 def split_sequences(episodes: list[Episode], val_fraction: float, seed: int):
     """Decimated sequences (all phases) of the training and validation episodes, split by episode."""
     train_ids, val_ids = split_episodes(len(episodes), val_fraction, np.random.default_rng(seed))
@@ -66,7 +75,7 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     """Train (or resume) one layer in layer_dir; returns its metrics."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
-              "n_joints": model_cfg.n_joints}
+              "n_joints": model_cfg.n_joints, "task": task_info(episodes)}
     if force and layer_dir.exists():
         shutil.rmtree(layer_dir)
     last = layer_dir / "last.pt"

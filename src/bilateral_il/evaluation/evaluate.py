@@ -1,0 +1,121 @@
+"""`bil eval`: autonomous operation of a trained run per condition, judged; eval_info.json as LeRobot writes it
+(per_episode, aggregated.pc_success) plus per_condition, every trial's trace as parquet, ink PNGs per condition."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from ..control import Gains
+from ..io import atomic_path, write_json
+from ..operator import OperatorStyle, Task, make_operator
+from ..operator.plan import writing_letters
+from ..runtime.autonomous import Perturbation, run_autonomous
+from ..runtime.policy import Policy, PolicyError
+from ..sim import inverse
+from ..tasks import judge_wiping, judge_writing
+from .plots import ink_figure
+
+
+def run_task(run: Path) -> dict:
+    if not (Path(run) / "config.json").exists():
+        raise PolicyError(f"{run}: not a run folder of bil train (no config.json)")
+    manifest = json.loads((Path(run) / "config.json").read_text())
+    layer = Path(run) / ("lower" if manifest.get("kind") == "hierarchy" else "")
+    info = json.loads((layer / "config.json").read_text()).get("task", {})
+    if info.get("kind") not in ("write", "wipe"):
+        raise PolicyError(f"{run}: trained on data without a simulated writing or wiping task; nothing to judge")
+    return info
+
+
+def condition_key(condition: dict) -> str:
+    return f"{next(iter(condition.values())):g}"
+
+
+def letters_of(task: Task, strokes: list[np.ndarray]) -> list[tuple[str, list[np.ndarray]]]:
+    """Group a writing task's template strokes by letter, in writing order."""
+    counts = [(c, len(s)) for c, s in writing_letters(task.text, task.repetitions, OperatorStyle())]
+    out, i = [], 0
+    for c, n in counts:
+        out.append((c, strokes[i:i + n]))
+        i += n
+    return out
+
+
+def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
+    """Against these template strokes: the nominal ones for a learned policy, a demonstration's own for its replay."""
+    uv = task.frame.to_surface(arrays["tip_pos_m"])[:, :2]
+    if task.kind == "write":
+        return judge_writing(uv, arrays["normal_force_n"], letters_of(task, strokes))
+    return judge_wiping(uv, arrays["normal_force_n"], strokes)
+
+
+def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict) -> None:
+    table = pa.table({"tip_pos_m": pa.FixedSizeListArray.from_arrays(pa.array(arrays["tip_pos_m"].ravel()), 3),
+                      "normal_force_n": pa.array(arrays["normal_force_n"]),
+                      "observation.state": pa.FixedSizeListArray.from_arrays(pa.array(arrays["follower"].ravel()), 9),
+                      "action": pa.FixedSizeListArray.from_arrays(pa.array(arrays["leader"].ravel()), 9)})
+    table = table.replace_schema_metadata({"strokes_m": json.dumps([s.tolist() for s in strokes]),
+                                           "meta": json.dumps(meta)})
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
+             checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
+             progress: bool = True) -> dict:
+    info = run_task(run)
+    policies = {c: Policy(run, c, drive_lower_with) for c in checkpoints}  # fails early on a missing checkpoint
+    out = Path(out)
+    per_episode = []
+    children = np.random.SeedSequence(seed).spawn(len(conditions) * trials)
+    jobs = [(c, cond, k) for c in checkpoints for cond in conditions for k in range(trials)]
+    bar = tqdm(jobs, desc="eval", unit="trial", disable=not progress)
+    traces: dict[str, list] = {}
+    successes = 0
+    for i, (ckpt, cond, k) in enumerate(bar):
+        task = Task(info["kind"], info.get("text") or "B", info.get("repetitions") or 1, **cond)
+        operator, strokes = make_operator(task, np.zeros(3))
+        q0 = inverse(operator.start_position_m)
+        trial_index = conditions.index(cond) * trials + k
+        rng = np.random.default_rng(children[trial_index])
+        arrays, reason = run_autonomous(policies[ckpt], task.scene, gains, q0, info["duration_s"],
+                                        Perturbation.sample(rng), rng, interpolate)
+        verdict = judge(task, arrays, strokes)
+        success = bool(verdict["success"] and reason is None)
+        if reason:
+            verdict["reasons"] = [f"watchdog: {reason}"] + verdict["reasons"]
+        successes += success
+        entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
+                 "success": success, "watchdog": reason, "judge": verdict}
+        per_episode.append(entry)
+        name = f"{condition_key(cond)}-trial{k:02d}" + ("" if ckpt is None else f"-epoch{ckpt}")
+        _write_trace(out / "episodes" / f"{name}.parquet", arrays, strokes, {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
+        traces.setdefault(condition_key(cond), []).append((task, arrays, strokes, success))
+        bar.set_postfix(success=f"{successes}/{i + 1}")
+    per_condition = {}
+    for cond in conditions:
+        key = condition_key(cond)
+        rows = [e for e in per_episode if e["condition"] == cond]
+        per_condition[key] = {"success_rate": float(np.mean([e["success"] for e in rows])), "trials": len(rows),
+                              "condition": cond}
+        if len(checkpoints) > 1:  # the paper's tables: the share of checkpoints that succeed
+            per_condition[key]["per_checkpoint"] = {str(c): float(np.mean([e["success"] for e in rows if e["checkpoint"] == c]))
+                                                    for c in checkpoints}
+    for key, runs in traces.items():
+        task, arrays, strokes, _ = runs[0]
+        uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
+        fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
+        ok = sum(s for *_, s in runs)
+        ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed")
+    result = {"per_episode": per_episode,
+              "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
+              "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
+              "interpolate": interpolate}
+    write_json(out / "eval_info.json", result)
+    return result

@@ -1,0 +1,174 @@
+"""The policy a rig talks to: `reset()`, then `step(follower_state, t) -> leader_command` every model period
+(20 ms), in SI units, the normaliser applied outside the model. A hierarchical policy refreshes its upper layer's
+goal every 20 (Proposed I) or 10 (Proposed II) steps, in `_refresh_goal`; a Proposed II lower layer can instead be
+driven by any angle trajectory (the paper's experiment 3)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data.preprocess import MinMaxNormaliser
+from ..models import BilateralModel, GoalSpec, ModelConfig
+
+
+class PolicyError(ValueError):
+    """A run folder or checkpoint that cannot make a policy; the message names it."""
+
+
+def _checkpoint_path(layer_dir: Path, checkpoint: int | None) -> Path:
+    if checkpoint is None:
+        path = layer_dir / "last.pt"
+    else:
+        path = layer_dir / "checkpoints" / f"epoch-{checkpoint:06d}.pt"
+    if not path.exists():
+        have = sorted(int(p.stem.split("-")[1]) for p in (layer_dir / "checkpoints").glob("epoch-*.pt"))
+        raise PolicyError(f"{path}: no such checkpoint" + (f" (have epochs {', '.join(map(str, have))})" if have else ""))
+    return path
+
+
+def load_layer(layer_dir: Path, checkpoint: int | None = None) -> tuple[BilateralModel, MinMaxNormaliser, dict]:
+    layer_dir = Path(layer_dir)
+    if not (layer_dir / "config.json").exists() or not (layer_dir / "normaliser.json").exists():
+        raise PolicyError(f"{layer_dir}: no trained model here (config.json and normaliser.json are missing)")
+    config = json.loads((layer_dir / "config.json").read_text())
+    model = BilateralModel(ModelConfig.from_dict(config["model"]))
+    state = torch.load(_checkpoint_path(layer_dir, checkpoint), weights_only=False)
+    model.load_state_dict(state["model"])
+    model.eval()
+    return model, MinMaxNormaliser.load(layer_dir / "normaliser.json"), config
+
+
+class _Layer:
+    """One model with its normaliser and recurrent state, stepped on the normalised step vector s = [F, L]."""
+
+    def __init__(self, model: BilateralModel, normaliser: MinMaxNormaliser):
+        self.model, self.norm = model, normaliser
+        self.inputs = list(model.scheme.inputs)
+        self.n = model.config.n_joints
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = self.model.init_state(1)
+        self.t = 0
+
+    def step(self, s: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        x = torch.as_tensor(s[self.inputs], dtype=torch.float32)[None]
+        g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
+        with torch.no_grad():
+            y, self.state = self.model.step(x, self.state, self.t, g)
+        self.t += 1
+        return y[0].numpy().astype(float)
+
+
+class Policy:
+    """A flat model or a hierarchy from a run folder (see training/runs.py)."""
+
+    def __init__(self, run: Path, checkpoint: int | None = None, drive_lower_with: np.ndarray | None = None):
+        run = Path(run)
+        if not (run / "config.json").exists():
+            raise PolicyError(f"{run}: not a run folder (no config.json)")
+        manifest = json.loads((run / "config.json").read_text())
+        self.hierarchy = manifest.get("kind") == "hierarchy"
+        if self.hierarchy:
+            lower, norm, cfg = load_layer(run / "lower", checkpoint)
+            self.upper = None if drive_lower_with is not None else _Layer(*load_layer(run / "upper", checkpoint)[:2])
+            self.upper_period = {"prop1": 20, "prop2": 10}[manifest["model"]]
+        else:
+            lower, norm, cfg = load_layer(run, checkpoint)
+            self.upper = None
+            if drive_lower_with is not None:
+                raise PolicyError(f"{run}: --drive-lower-with needs a Proposed II run (a hierarchy), this is flat")
+        self.lower = _Layer(lower, norm)
+        self.goal: GoalSpec | None = lower.config.goal
+        if drive_lower_with is not None and (self.goal is None or self.goal.kind != "angles"):
+            raise PolicyError(f"{run}: --drive-lower-with needs a Proposed II lower layer (angle goals)")
+        self.n = lower.config.n_joints
+        self.scheme = lower.scheme
+        self.config = cfg
+        self.trajectory = None if drive_lower_with is None else np.asarray(drive_lower_with, float)
+        self.reset()
+
+    @property
+    def model_period_s(self) -> float:
+        return 0.02
+
+    def reset(self) -> None:
+        self.lower.reset()
+        if self.upper is not None:
+            self.upper.reset()
+        self._s = np.zeros(6 * self.n)  # normalised [F_t, L_t]; L_t is the previous prediction
+        self._goal = None
+        self._started = False
+
+    def _refresh_goal(self, t: int) -> None:
+        """Every upper period: the upper layer (on its own step counter) or the given trajectory sets the goal."""
+        period = self.goal.period
+        if t % period != 0 and self._goal is not None:
+            return
+        F = list(range(3 * self.n))
+        theta = F[0::3]
+        if self.trajectory is not None:  # experiment 3: goals from a direct-teaching angle trajectory
+            T = len(self.trajectory)
+            rows = [self.trajectory[min(t + period * h, T - 1)] for h in (1, 2, 3, 4)]
+            full = np.zeros((4, 6 * self.n))
+            full[:, theta] = rows
+            normed = self.lower.norm.normalise(full)[:, theta]
+            self._goal = normed.reshape(-1)
+            return
+        y = self.upper.step(self._s)  # the upper layer reads the measured follower state F_t^res
+        self._goal = y  # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), in the upper's normalised units
+
+    def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
+        """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI."""
+        n3 = 3 * self.n
+        full = np.concatenate([np.asarray(follower_state, float), np.zeros(n3)])
+        self._s[:n3] = self.lower.norm.normalise(full)[:n3]
+        if not self._started:  # no prediction yet: the leader is where the follower is
+            self._s[n3:] = self.lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
+            self._started = True
+        if self.goal is not None:
+            self._refresh_goal(t)
+        y = self.lower.step(self._s, self._goal)
+        predicted = np.zeros(6 * self.n)
+        for j, (h, c) in enumerate(self.scheme.targets):
+            if h == 1:
+                predicted[c] = y[j]
+        if any(c >= n3 for _, c in self.scheme.targets):
+            self._s[n3:] = predicted[n3:]  # L̂_{t+1}: the FL2FL input at the next step
+        return self.lower.norm.denormalise(predicted)[n3:]
+
+
+class OraclePolicy:
+    """A recorded leader trajectory through the policy interface: at model step t, the leader state recorded at
+    t+1 (the model's target), read at the model period; held at its last sample after the recording ends."""
+
+    model_period_s = 0.02
+
+    def __init__(self, leader: np.ndarray, fps: float = 1000.0, phase: int = 0):
+        stride = int(round(fps * self.model_period_s))
+        self.leader = np.asarray(leader, float)[phase::stride]
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
+        return self.leader[min(t + 1, len(self.leader) - 1)]
+
+
+class FrozenPolicy:
+    """Holds one leader state forever: a policy that must fail."""
+
+    model_period_s = 0.02
+
+    def __init__(self, leader_state: np.ndarray):
+        self.state = np.asarray(leader_state, float)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
+        return self.state

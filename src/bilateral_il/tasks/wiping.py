@@ -1,0 +1,66 @@
+"""Judging a wipe from the eraser's trace (spec §8.2): erased-cell coverage in each of the three directions, and
+the force.
+
+The board carries "ink" as 1 mm cells over each direction's commanded passes. A cell is erased when it lies under
+the eraser's face while the eraser presses with more than ERASE_FORCE_N, and the eraser has slid over it for more
+than ERASE_SLIDE_M in total.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CELL_M = 0.001
+ERASE_FORCE_N = 0.2
+ERASE_SLIDE_M = 0.010
+FACE_HALF_M = (0.010, 0.012)  # the eraser's face, (u, v) half sizes: 20 x 24 mm
+COVERAGE_MIN = 0.9
+MEAN_FORCE_RANGE_N = (0.5, 3.0)
+STEP_M = 0.0005  # the trace is walked in 0.5 mm steps
+
+
+def _cells_under(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int]) -> list[np.ndarray]:
+    out = []
+    hu, hv = int(round(FACE_HALF_M[0] / CELL_M)), int(round(FACE_HALF_M[1] / CELL_M))
+    for p in points:
+        i, j = np.round((p - origin) / CELL_M).astype(int)
+        out.append((slice(max(i - hu, 0), min(i + hu + 1, shape[0])), slice(max(j - hv, 0), min(j + hv + 1, shape[1]))))
+    return out
+
+
+def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: list[np.ndarray]) -> dict:
+    """uv (T, 2) eraser centre on the board [m]; direction_strokes: each direction's commanded path (N, 2)."""
+    normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
+    uv = uv if len(uv) else np.zeros((1, 2))
+    pts = np.concatenate(direction_strokes)
+    origin = pts.min(0) - 0.03
+    shape = tuple(np.ceil((pts.max(0) + 0.03 - origin) / CELL_M).astype(int) + 1)
+    slide = np.zeros(shape)
+    pressing = normal_force_n > ERASE_FORCE_N
+    last = None
+    for k in np.flatnonzero(pressing):
+        p = uv[k]
+        if last is None or not pressing[k - 1]:
+            last = p
+            continue
+        d = float(np.linalg.norm(p - last))
+        if d >= STEP_M:
+            for cells in _cells_under([(p + last) / 2], origin, shape):
+                slide[cells] += d
+            last = p
+    erased = slide > ERASE_SLIDE_M
+    directions = []
+    for stroke in direction_strokes:
+        target = np.zeros(shape, bool)
+        dense = stroke if len(stroke) > 200 else np.concatenate(
+            [np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / CELL_M))) for a, b in zip(stroke[:-1], stroke[1:])])
+        for cells in _cells_under(dense, origin, shape):
+            target[cells] = True
+        directions.append(float(erased[target].mean()))
+    down = normal_force_n > ERASE_FORCE_N
+    mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
+    reasons = [f"direction {i + 1}: {100 * c:.0f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
+               for i, c in enumerate(directions) if c < COVERAGE_MIN]
+    if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
+        reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
+    return {"success": not reasons, "reasons": reasons, "coverage": directions, "mean_force_n": mean_f}
