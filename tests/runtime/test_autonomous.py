@@ -58,10 +58,10 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     e = info["per_episode"][0]
     assert {"condition", "seed", "success", "judge"} <= set(e) and "reasons" in e["judge"]
     trace = sorted((out / "episodes").glob("45-*.parquet"))[0]
+    capsys.readouterr()
     assert main(["pe", "--trial", str(trace), "--data", str(data), "--n", "20", "--k", "5", "--stride", "20",
                  "--out", str(tmp_path / "pe.png")]) == 0
-    assert (tmp_path / "pe.png").exists() and "j1.pos" in json.loads(capsys.readouterr().out.split("\n}\n")[-1] or "{}") \
-        or (tmp_path / "pe.png").exists()
+    assert (tmp_path / "pe.png").exists() and "j1.pos" in json.loads(capsys.readouterr().out)
     assert main(["eval", str(run), "--heights", "45", "--checkpoint", "7", "--out", str(tmp_path / "x")]) == 2
     assert "epoch-000007.pt: no such checkpoint" in capsys.readouterr().err
     assert main(["eval", str(tmp_path), "--heights", "45", "--out", str(tmp_path / "y")]) == 2
