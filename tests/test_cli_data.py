@@ -10,7 +10,7 @@ import pytest
 
 from bilateral_il.cli import main
 
-TUE = Path(__file__).resolve().parents[2] / "shared" / "data" / "tue-1dof-bilateral"
+TUE = Path(__file__).resolve().parent / "fixtures" / "tue-1dof-bilateral"  # a copy of ../shared/data (MIT)
 
 
 def bil(*args, cwd=None):

@@ -408,6 +408,22 @@ def cmd_pe(args) -> int:
     return 0
 
 
+def cmd_serve(args) -> int:
+    from .runtime.policy import PolicyError
+    from .runtime.serve import PolicyServer
+
+    try:
+        server = PolicyServer(Path(args.run), args.host, args.port, args.checkpoint, args.watchdog_s)
+    except (PolicyError, OSError) as e:
+        raise UsageError(str(e)) from None
+    print(f"serving {args.run} on {args.host}:{server.server_address[1]} (watchdog {args.watchdog_s:g} s)", file=sys.stderr)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def cmd_sim_check(args) -> int:
     from .control import preset
     from .evaluation.sim_check import run_checks
@@ -618,6 +634,20 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--seed", type=int, default=0)
     pe.add_argument("--out", default="out/pe.png")
     pe.set_defaults(func=cmd_pe)
+
+    sv = sub.add_parser("serve", help="the policy server a real robot's real-time loop talks to (TCP)",
+                        description="Serve a trained run over TCP: the robot's loop sends its follower state every "
+                                    "20 ms and receives the leader command. Messages (little-endian): R = reset; "
+                                    "S + uint32 t + float64[3·joints] = state; replies C + float64[3·joints], "
+                                    "E + uint16 n + text = error, X = stop (no state within --watchdog-s). See "
+                                    "runtime/serve.py and examples/serve_client.py.")
+    sv.add_argument("run")
+    sv.add_argument("--host", default="127.0.0.1")
+    sv.add_argument("--port", type=int, default=8765)
+    sv.add_argument("--checkpoint", type=int, default=None)
+    sv.add_argument("--watchdog-s", type=float, default=0.1, help="silence before the server says stop (default 0.1)")
+    sv.add_argument("--seed", type=int, default=0, help="unused: serving is deterministic")
+    sv.set_defaults(func=cmd_serve)
 
     sim = sub.add_parser("sim", help="simulator checks", description="Checks of the simulated rig.")
     sim_sub = sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", parser_class=_Parser)

@@ -9,7 +9,7 @@ from bilateral_il.data import Episode, write_episodes, load_dataset
 from bilateral_il.data.importers import import_csv, import_tue_mat, pseudo_derivative
 from bilateral_il.data.preprocess import MinMaxNormaliser, decimate, decimation_factor, split_episodes
 
-TUE = Path(__file__).resolve().parents[3] / "shared" / "data" / "tue-1dof-bilateral"
+TUE = Path(__file__).resolve().parents[1] / "fixtures" / "tue-1dof-bilateral"  # a copy of ../shared/data (MIT)
 
 
 def test_decimation_keeps_all_twenty_phases():

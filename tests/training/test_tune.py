@@ -26,7 +26,7 @@ TUNE = ["--model", "lstm", "--scheme", "f2fl", "--epochs", "2", "--checkpoint-ev
 def test_tune_sqlite_default(small_dataset, tmp_path, capsys):
     assert main(["tune", "--data", str(small_dataset), *TUNE, "--trials", "3", "--out", str(tmp_path / "t")]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["complete_trials"] == 3 and (tmp_path / "t/study.db").exists()
+    assert out["complete_trials"] + out["pruned_trials"] == 3 and (tmp_path / "t/study.db").exists()
     study = optuna.load_study(study_name=out["study"], storage=f"sqlite:///{tmp_path / 't/study.db'}")
     assert all(t.state.is_finished() for t in study.trials)
     assert {"val_loss", "hold_baseline_val_loss"} <= set(study.best_trial.user_attrs)
@@ -43,12 +43,13 @@ def test_two_workers_share_one_postgres_study(small_dataset, tmp_path):
     cmd = [sys.executable, "-m", "bilateral_il.cli", "tune", "--data", str(small_dataset), *TUNE, "--trials", str(n),
            "--storage", POSTGRES, "--study-name", name]
     workers = [subprocess.Popen([*cmd, "--out", str(tmp_path / f"w{i}"), "--seed", str(i)], stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True) for i in range(2)]
-    results = [json.loads(w.communicate(timeout=600)[0]) for w in workers]
-    assert all(w.returncode == 0 for w in workers)
+                                stderr=subprocess.PIPE, text=True) for i in range(2)]
+    outputs = [w.communicate(timeout=600) for w in workers]
+    assert all(w.returncode == 0 for w in workers), [err[-3000:] for _, err in outputs]
+    results = [json.loads(out) for out, _ in outputs]
     mine = [set(r["trials_this_worker"]) for r in results]
     assert mine[0] and mine[1] and not mine[0] & mine[1]  # both worked, no trial twice
     study = optuna.load_study(study_name=name, storage=POSTGRES)
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(complete) == n and sorted(t.number for t in complete) == sorted(mine[0] | mine[1])
+    done = [t for t in study.trials if t.state.is_finished() and "skipped" not in t.user_attrs]  # complete or pruned
+    assert len(done) == n and sorted(t.number for t in done) == sorted(mine[0] | mine[1])
     assert all(t.state.is_finished() for t in study.trials)  # none left running: none lost

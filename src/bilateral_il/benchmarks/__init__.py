@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from contextlib import contextmanager
 
+from .latency import latency_p99_ms
 from .sim import sim_realtime_factor
 from .train import train_steps_per_s
 
@@ -32,7 +33,8 @@ def run_benchmarks(seed: int = 0) -> dict:
         with one_core():
             sim = sim_realtime_factor(seed)
             train = train_steps_per_s(seed)
+            latency = latency_p99_ms(seed)
     finally:
         torch.set_num_threads(threads)
-    return {"sim_realtime_factor": sim["realtime_factor"], "train_steps_per_s": train, "sim": sim,
+    return {"sim_realtime_factor": sim["realtime_factor"], "train_steps_per_s": train, **latency, "sim": sim,
             "train": {"batch": 64, "ar": 20, "steps": 100, "sizes": "paper experiment 2 (spec-models §6)"}}

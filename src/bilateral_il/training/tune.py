@@ -89,7 +89,9 @@ def tune(episodes: list[Episode], model: str, scheme: str, layer: str | None, cf
         study.optimize(objective, n_trials=1, callbacks=[full])
     finished = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
     best = min(finished, key=lambda t: t.value) if finished else None
+    pruned = [t for t in study.get_trials(deepcopy=False)
+              if t.state == optuna.trial.TrialState.PRUNED and "skipped" not in t.user_attrs]
     return {"study": study_name, "storage": storage.split("@")[-1], "trials_this_worker": mine,
-            "complete_trials": len(finished), "best_value": None if best is None else best.value,
+            "complete_trials": len(finished), "pruned_trials": len(pruned), "best_value": None if best is None else best.value,
             "best_params": None if best is None else best.params, "objective": "val_loss_free_running",
             "free_running_ar": FREE_RUNNING}
