@@ -40,50 +40,70 @@ def perturbed_scene(scene: SceneConfig, p: Perturbation) -> SceneConfig:
     return SceneConfig(scene.paper_height_mm, scene.tilt_deg, scene.pad_stiffness_n_per_m * p.stiffness_scale, mu)
 
 
+class AutonomousRig:
+    """The follower alone, advanced one model period at a time: `advance(leader_command)` runs the 1 kHz law for
+    20 ticks toward the command (interpolated from the previous one, or held), records every tick, and returns the
+    watchdog's reason to stop (None while all is well)."""
+
+    def __init__(self, scene: SceneConfig, gains: Gains, q0: np.ndarray, max_steps: int,
+                 perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
+                 interpolate: bool = True):
+        self.rig = Rig(perturbed_scene(scene, perturbation), gains, "autonomous",
+                       sensor_noise_rad=perturbation.sensor_noise_rad, rng=rng if perturbation.sensor_noise_rad else None)
+        self.rig.reset(np.asarray(q0, float) + np.asarray(perturbation.start_offset_rad))
+        self.recording = Recording(max_steps)
+        self.interpolate = interpolate
+        self.state = np.zeros(9)
+        self.rig.follower_state(self.state)
+        self._previous = self.state.copy()  # the leader starts where the follower is
+        self._saturated = 0
+        self._lo = JOINT_RANGE_RAD[:, 0] - JOINT_RANGE_MARGIN_RAD
+        self._hi = JOINT_RANGE_RAD[:, 1] + JOINT_RANGE_MARGIN_RAD
+        self._limit = self.rig.follower_arm.torque_limit_nm - 1e-9
+
+    @property
+    def ticks(self) -> int:
+        return self.recording.steps
+
+    def advance(self, target: np.ndarray) -> str | None:
+        t_s = self.ticks / 1000
+        if not np.all(np.isfinite(target)):
+            return f"the policy returned a non-finite command at t = {t_s:.2f} s"
+        angles = target[0::3]
+        outside = (angles < self._lo) | (angles > self._hi)
+        if outside.any():
+            j = int(np.argmax(outside))
+            return (f"command j{j + 1}.pos {angles[j]:.3f} rad at t = {t_s:.2f} s is outside the joint range "
+                    f"{JOINT_RANGE_RAD[j].tolist()}")
+        start, cmd, obs = self._previous, self.rig.controller.command, self.rig.controller.observers
+        for k in range(TICKS_PER_STEP):
+            if self.recording.steps >= len(self.recording._rows):
+                break
+            if self.interpolate:  # linear from the last command to the new one over the 20 ms (spec §12 point 8)
+                cmd[:] = start + (k + 1) / TICKS_PER_STEP * (target - start)
+            else:
+                cmd[:] = target
+            self.rig.tick()
+            self.recording.record(self.rig)
+            self._saturated = self._saturated + 1 if np.any(np.abs(obs.tau_motor) >= self._limit) else 0
+            if self._saturated > SATURATION_LIMIT_S * 1000:
+                return f"the motors were at their torque limit for {SATURATION_LIMIT_S:g} s (until t = {self.ticks / 1000:.2f} s)"
+            if not np.isfinite(obs.theta).all():
+                return f"the simulation diverged at t = {self.ticks / 1000:.2f} s"
+        self._previous = np.array(target, float)
+        self.rig.follower_state(self.state)
+        return None
+
+
 def run_autonomous(policy, scene: SceneConfig, gains: Gains, q0: np.ndarray, duration_s: float,
                    perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
                    interpolate: bool = True) -> tuple[dict, str | None]:
     """Returns the 1 kHz recording and the watchdog's reason to stop (None when the run finished)."""
-    rig = Rig(perturbed_scene(scene, perturbation), gains, "autonomous",
-              sensor_noise_rad=perturbation.sensor_noise_rad, rng=rng if perturbation.sensor_noise_rad else None)
-    rig.reset(np.asarray(q0, float) + np.asarray(perturbation.start_offset_rad))
+    ticks = int(round(duration_s * 1000))
+    auto = AutonomousRig(scene, gains, q0, ticks, perturbation, rng, interpolate)
     policy.reset()
-    steps = int(round(duration_s * 1000))
-    rec = Recording(steps)
-    state = np.zeros(9)
-    cmd = rig.controller.command
-    previous = None
-    saturated = 0
-    lo, hi = JOINT_RANGE_RAD[:, 0] - JOINT_RANGE_MARGIN_RAD, JOINT_RANGE_RAD[:, 1] + JOINT_RANGE_MARGIN_RAD
-    limit = rig.follower_arm.torque_limit_nm - 1e-9
-    reason = None
-    for k in range(steps):
-        if k % TICKS_PER_STEP == 0:
-            rig.follower_state(state)
-            target = policy.step(state, k // TICKS_PER_STEP)
-            if not np.all(np.isfinite(target)):
-                reason = f"the policy returned a non-finite command at t = {k / 1000:.2f} s"
-                break
-            angles = target[0::3]
-            if np.any(angles < lo) or np.any(angles > hi):
-                j = int(np.argmax((angles < lo) | (angles > hi)))
-                reason = (f"command j{j + 1}.pos {angles[j]:.3f} rad at t = {k / 1000:.2f} s is outside the joint range "
-                          f"{JOINT_RANGE_RAD[j].tolist()}")
-                break
-            start = state.copy() if previous is None else previous
-            previous = target
-        if interpolate:  # linear from the last command to the new one over the 20 ms step (spec §12 point 8)
-            a = (k % TICKS_PER_STEP + 1) / TICKS_PER_STEP
-            cmd[:] = start + a * (target - start)
-        else:
-            cmd[:] = target
-        rig.tick()
-        rec.record(rig)
-        saturated = saturated + 1 if np.any(np.abs(rig.controller.observers.tau_motor) >= limit) else 0
-        if saturated > SATURATION_LIMIT_S * 1000:
-            reason = f"the motors were at their torque limit for {SATURATION_LIMIT_S:g} s (until t = {k / 1000:.2f} s)"
-            break
-        if not np.isfinite(rig.controller.observers.theta).all():
-            reason = f"the simulation diverged at t = {k / 1000:.2f} s"
-            break
-    return rec.arrays(), reason
+    reason, t = None, 0
+    while auto.ticks < ticks and reason is None:
+        reason = auto.advance(policy.step(auto.state, t))
+        t += 1
+    return auto.recording.arrays(), reason
