@@ -2,6 +2,7 @@
 # Install (Debian's package) and start a local PostgreSQL server for the tests that run many `bil tune` workers on
 # one Optuna study; prints the SQLAlchemy URL. Needs root (CI and these machines run as root).
 set -euo pipefail
+exec 3>&1 1>&2  # everything but the URL goes to stderr
 if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then
   apt-get update -qq >/dev/null
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
@@ -16,4 +17,4 @@ su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname='bil'\"" | gre
   su postgres -c "psql -qc \"CREATE USER bil WITH PASSWORD 'bil'\""
 su postgres -c "psql -qtAc \"SELECT 1 FROM pg_database WHERE datname='bil'\"" | grep -q 1 || \
   su postgres -c "psql -qc \"CREATE DATABASE bil OWNER bil\""
-echo "postgresql+psycopg2://bil:bil@localhost:5432/bil"
+echo "postgresql+psycopg2://bil:bil@localhost:5432/bil" >&3

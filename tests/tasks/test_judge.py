@@ -41,19 +41,21 @@ def test_distances_by_hand():
 
 
 def _ink_from_template(letters, offset=(0.0, 0.0), drop=None):
-    """A perfect pen: each template stroke drawn at 1 kHz, 0.3 s pen-up between strokes."""
-    uv, fn = [], []
+    """A perfect pen: each template stroke drawn at 1 kHz on the paper (w = 0), lifted 8 mm for 0.3 s between
+    strokes; `drop` lifts it 1 mm for 30 ms in the middle of that stroke."""
+    uvw, fn = [], []
     for _, strokes in letters:
         for k, s in enumerate(strokes):
-            pts = resample(s, 0.0001)
-            uv.append(pts + offset)
+            pts = np.column_stack([resample(s, 0.0001) + offset, np.zeros(len(resample(s, 0.0001)))])
             down = np.ones(len(pts))
             if drop is not None and drop == k:
                 down[len(pts) // 3: len(pts) // 3 + 30] = 0.0
+                pts[len(pts) // 3: len(pts) // 3 + 30, 2] = 0.001
+            uvw.append(pts)
             fn.append(down)
-            uv.append(np.repeat(pts[-1:] + offset, 300, axis=0))
+            uvw.append(np.repeat(pts[-1:] + [0, 0, 0.008], 300, axis=0))
             fn.append(np.zeros(300))
-    return np.concatenate(uv), np.concatenate(fn)
+    return np.concatenate(uvw), np.concatenate(fn)
 
 
 def test_perfect_ink_passes_and_offset_is_reported():
@@ -74,3 +76,15 @@ def test_broken_stroke_and_missing_bump_fail():
     uv, fn = _ink_from_template(missing)
     j = judge_letters(uv, fn, letters)[0]
     assert not j.success and j.segments == 2
+
+
+def test_a_gap_without_motion_is_invisible_but_a_return_to_the_same_point_is_not():
+    fn = np.zeros(600)
+    fn[0:200] = 1.0
+    fn[230:400] = 1.0  # 30 ms without contact
+    still = np.zeros((600, 3))
+    still[:, 0] = np.clip(np.arange(600), 0, 200) * 1e-4  # the pen stops at the end of the first run and stays
+    assert len(contact_runs(fn, positions=still)) == 1
+    away = still.copy()
+    away[205:225, 2] = 0.008  # during the gap it lifts and comes back down where it lifted (B's two bumps)
+    assert len(contact_runs(fn, positions=away)) == 2

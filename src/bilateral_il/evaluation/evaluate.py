@@ -49,10 +49,10 @@ def letters_of(task: Task, strokes: list[np.ndarray]) -> list[tuple[str, list[np
 
 def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
     """Against these template strokes: the nominal ones for a learned policy, a demonstration's own for its replay."""
-    uv = task.frame.to_surface(arrays["tip_pos_m"])[:, :2]
+    uvw = task.frame.to_surface(arrays["tip_pos_m"])
     if task.kind == "write":
-        return judge_writing(uv, arrays["normal_force_n"], letters_of(task, strokes))
-    return judge_wiping(uv, arrays["normal_force_n"], strokes)
+        return judge_writing(uvw, arrays["normal_force_n"], letters_of(task, strokes))
+    return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
 def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict) -> None:

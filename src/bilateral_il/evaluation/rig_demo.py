@@ -51,7 +51,7 @@ def tracking_figures(arrays: dict, task: Task, style: OperatorStyle) -> dict:
     uvw = task.frame.to_surface(arrays["tip_pos_m"])
     if task.kind == "write":
         letters = writing_letters(task.text, task.repetitions, style)
-        judged = judge_letters(uvw[:, :2], fn, letters)
+        judged = judge_letters(uvw, fn, letters)
         figures["letters"] = [j.to_dict() for j in judged]
         figures["success"] = all(j.success for j in judged)
     else:

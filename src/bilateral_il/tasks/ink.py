@@ -17,16 +17,22 @@ LIFT_TAP_MAX_S = 0.1  # a pen lifted under a 50 Hz command taps the paper for up
 # in the demonstrations). A gap this short moves the tip under 0.2 mm at 3 cm/s, less than a ballpoint's 0.5 mm
 # line: it leaves no visible break, so it does not split a stroke.
 INVISIBLE_GAP_S = 0.005
+# Likewise a gap during which the pen stayed within a ballpoint's line width of where it lifted.
+INVISIBLE_GAP_M = 0.0005
 
 
-def contact_runs(normal_force_n: np.ndarray, dt_s: float = 1e-3) -> list[tuple[int, int]]:
+def contact_runs(normal_force_n: np.ndarray, dt_s: float = 1e-3, positions: np.ndarray | None = None
+                 ) -> list[tuple[int, int]]:
     """Pen-down segments as [start, stop) tick ranges: invisible gaps closed, touch-down bounces merged into the
     stroke that follows."""
     down = np.asarray(normal_force_n) > INK_FORCE_N
     edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(np.int8), [0]])))
     runs: list[tuple[int, int]] = []
     for a, b in zip(edges[0::2], edges[1::2]):
-        if runs and (a - runs[-1][1]) * dt_s < INVISIBLE_GAP_S:
+        # the pen never left a line width of where it lifted (not: came back to the same point, as B's bumps do)
+        unmoved = positions is not None and runs and \
+            np.linalg.norm(positions[runs[-1][1]:a + 1] - positions[runs[-1][1] - 1], axis=1).max() < INVISIBLE_GAP_M
+        if runs and ((a - runs[-1][1]) * dt_s < INVISIBLE_GAP_S or unmoved):
             runs[-1] = (runs[-1][0], int(b))
         else:
             runs.append((int(a), int(b)))
