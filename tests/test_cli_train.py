@@ -54,6 +54,19 @@ def test_hierarchy_layers_share_a_run_and_a_lower_layer_can_be_reused(data, tmp_
     assert main(["train", *common, "--out", str(other), "--lower-from", str(run)]) == 0
     assert (other / "lower/metrics.json").read_text() == (run / "lower/metrics.json").read_text()
     assert json.loads((other / "config.json").read_text())["lower_from"] == str(run)
+    # experiment 3: a direct-teaching trajectory drives the reused lower layer in place of the upper layer
+    teach = tmp_path / "teach"
+    assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--direct-teaching",
+                 "--out", str(teach), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(other), "--heights", "45", "--trials", "1", "--drive-lower-with", str(teach),
+                 "--out", str(tmp_path / "e3"), "--quiet"]) == 0
+    assert json.loads((tmp_path / "e3/eval_info.json").read_text())["per_condition"]["45"]["trials"] == 1
+    flat = tmp_path / "flat"
+    assert main(["train", "--data", str(data), "--model", "lstm", "--epochs", "1", "--hidden", "8", "--out", str(flat),
+                 "--quiet"]) == 0
+    assert main(["eval", str(flat), "--heights", "45", "--drive-lower-with", str(teach), "--out", str(tmp_path / "e4"),
+                 "--quiet"]) == 2
 
 
 def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):

@@ -150,7 +150,7 @@ def cmd_collect(args) -> int:
         tasks = [Task("wipe", repetitions=reps, tilt_deg=a) for a in args.tilts]
     out = Path(args.out)
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
-                                 args.force, args.sensor_noise_rad, not args.quiet)
+                                 args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -492,6 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--out", required=True, help="dataset folder")
     col.add_argument("--force", action="store_true", help="replace an existing dataset")
     col.add_argument("--quiet", action="store_true", help="no progress bar")
+    col.add_argument("--direct-teaching", action="store_true",
+                     help="the hand moves the follower itself (gravity compensation only, no leader): a trajectory "
+                          "for --drive-lower-with (the paper's experiment 3)")
     col.set_defaults(func=cmd_collect)
 
     rep = sub.add_parser("replay", help="send a recorded leader trajectory to the follower (oracle policy)",

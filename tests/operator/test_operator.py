@@ -82,3 +82,9 @@ def test_demonstrations_are_deterministic_per_seed():
 def test_unreachable_tasks_are_refused_before_running():
     with pytest.raises(ValueError, match="does not fit on the paper"):
         check_reachable(Task("write", "ABCDEFGHIJKL", paper_height_mm=45))
+
+
+def test_direct_teaching_moves_the_follower_alone():
+    arrays, op, _ = demonstrate(Task("write", "L", paper_height_mm=45), preset("sim"), mode="direct")
+    assert op.done and np.all(arrays["leader"] == 0.0)  # no leader: only the follower is kept
+    assert arrays["normal_force_n"].max() > 0.3  # the hand pressed the pen on the paper through the follower

@@ -2,8 +2,8 @@
 
 from .arm_model import ArmModel
 from .gains import PRESETS, Gains, preset
-from .laws import AutonomousController, BilateralController, FourChannelLaw
+from .laws import AutonomousController, BilateralController, FourChannelLaw, GravityCompensation
 from .observers import ObservedJoints
 
-__all__ = ["ArmModel", "AutonomousController", "BilateralController", "FourChannelLaw", "Gains", "ObservedJoints",
+__all__ = ["ArmModel", "AutonomousController", "BilateralController", "FourChannelLaw", "Gains", "GravityCompensation", "ObservedJoints",
            "PRESETS", "preset"]

@@ -82,3 +82,34 @@ class AutonomousController:
 
     def step(self, theta: np.ndarray) -> np.ndarray:
         return self.observers.step(theta)
+
+
+class GravityCompensation:
+    """Direct teaching: the follower's motors only carry the arm's weight and friction (τ^m = τ̂_g(θ) + τ̂_fric(ω)),
+    so a hand on the tool moves it freely. No DOB: it would resist the hand as a disturbance."""
+
+    def __init__(self, gains: Gains, arm: ArmModel):
+        self.gains, self.arm = gains, arm
+        self.theta, self.omega, self.tau_motor = np.zeros(3), np.zeros(3), np.zeros(3)
+        self._prev, self._g = np.zeros(3), np.zeros(3)
+        self._a = gains.g_pd * gains.control_period_s
+        zero_law = np.zeros((3, 9))
+        self.observers = ObservedJoints(gains, [arm], zero_law)  # the state views a recorder reads
+
+    def reset(self, theta: np.ndarray) -> None:
+        self.observers.reset(theta)
+        self.theta[:] = self._prev[:] = theta
+        self.omega[:] = 0.0
+
+    def step(self, theta: np.ndarray) -> np.ndarray:
+        self.omega *= 1.0 - self._a  # pseudo-derivative, as everywhere
+        self.omega += self.gains.g_pd * (theta - self._prev)
+        self._prev[:] = theta
+        self.theta[:] = theta
+        a = self.arm
+        self.arm.gravity_torque(theta, self._g)
+        np.clip(self._g + a.viscous * self.omega + a.coulomb_nm * np.tanh(self.omega / a.coulomb_smoothing_rad_s),
+                -a.torque_limit_nm, a.torque_limit_nm, out=self.tau_motor)
+        obs = self.observers  # log θ, ω; τ̂ stays 0 (no observer runs in direct teaching)
+        obs.theta[:], obs.omega[:] = self.theta, self.omega
+        return self.tau_motor

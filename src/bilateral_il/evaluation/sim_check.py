@@ -84,7 +84,7 @@ def _circle_run(gains: Gains):
     jac = np.zeros((3, rig.model.nv))
 
     def hand_torque(r: Rig) -> np.ndarray:  # −J_lᵀ F_h on the leader's joints: what its RFOB should read
-        mujoco.mj_jacSite(r.model, r.data, jac, None, r._leader_site)
+        mujoco.mj_jacSite(r.model, r.data, jac, None, r._hand_site)
         return -(jac[:, :3].T @ r.hand_force)
 
     return _run(rig, operator, hand_torque)

@@ -97,10 +97,12 @@ def _check_strokes_reachable(task: Task, frame, strokes: list[np.ndarray], cfg: 
 
 
 def demonstrate(task: Task, gains: Gains, style: OperatorStyle = OperatorStyle(), rng: np.random.Generator | None = None,
-                max_seconds: float | None = None, sensor_noise_rad: float = 0.0, cfg: OperatorConfig | None = None
-                ) -> tuple[dict, ScriptedOperator, list]:
-    """Run one demonstration to the end of the operator's plan (or max_seconds); returns the recorded arrays."""
-    rig = Rig(task.scene, gains, "bilateral", sensor_noise_rad=sensor_noise_rad, rng=rng)
+                max_seconds: float | None = None, sensor_noise_rad: float = 0.0, cfg: OperatorConfig | None = None,
+                mode: str = "bilateral") -> tuple[dict, ScriptedOperator, list]:
+    """Run one demonstration to the end of the operator's plan (or max_seconds); returns the recorded arrays.
+    mode "bilateral" is 4ch teleoperation; "direct" is direct teaching: the hand moves the follower itself, whose
+    motors only carry its weight."""
+    rig = Rig(task.scene, gains, mode, sensor_noise_rad=sensor_noise_rad, rng=rng)
     operator, strokes = make_operator(task, rig.leader_offset_m, style, rng, cfg)
     q0 = inverse(operator.start_position_m)
     rig.reset(q0)

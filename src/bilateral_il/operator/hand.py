@@ -63,14 +63,14 @@ class ScriptedOperator:
         if self._k >= self._len and not self.done:
             self._next_segment(rig)
         k = 0 if self.done else self._k
-        np.dot(self._K, rig.leader_tip_pos, out=self._a)
-        np.dot(self._B, rig.leader_tip_vel, out=self._b)
+        np.dot(self._K, rig.hand_tip_pos, out=self._a)
+        np.dot(self._B, rig.hand_tip_vel, out=self._b)
         np.subtract(self._ff[k], self._a, out=out)
         out -= self._b
         if self._noise_force is not None:
             out += self._noise_force[min(self._t, len(self._noise_force) - 1)]
         if self._descending and -float(out @ self.frame.normal) > self.cfg.contact_felt_n:
-            tip = rig.leader_tip_pos - self._offset
+            tip = rig.hand_tip_pos - self._offset
             self.surface_w = float(self.frame.to_surface(tip)[2])
             self._len = k + 1  # contact felt: this segment ends now
         self._k += 1

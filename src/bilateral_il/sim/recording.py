@@ -24,10 +24,11 @@ class Recording:
         obs = rig.controller.observers
         if obs.n == 6:
             row[_STATE] = obs.S[:18]  # the (3, 6) state [θ; ω; τ̂], flat
-        else:  # autonomous: the leader slots hold the command the follower was given
+        else:  # follower alone: the leader slots hold the command it was given (none in direct teaching)
             state = row[_STATE].reshape(3, 6)
             state[:, 3:] = obs.state
-            state[:, :3] = obs.command.reshape(3, 3).T
+            if obs.command.size == 9:
+                state[:, :3] = obs.command.reshape(3, 3).T
         row[_TIP] = rig.follower_tip_pos
         row[_FN] = rig.normal_force_n
         row[_TRUE] = rig.reaction_torque_true

@@ -11,7 +11,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from ..control import AutonomousController, BilateralController, Gains
+from ..control import AutonomousController, BilateralController, Gains, GravityCompensation
 from .identify import identify_arm
 from .scene import LEADER_OFFSET_M, START_POSE_RAD, SceneConfig, build_model
 
@@ -24,17 +24,21 @@ class Hand(Protocol):
     """Whatever pushes on the leader's stylus (the scripted operator, a test's constant force)."""
 
     def force(self, rig: "Rig", out: np.ndarray) -> None:
-        """Write the Cartesian force on the leader tip [N] (3,) into out."""
+        """Write the Cartesian force on the held tip [N] (3,) into out."""
+
+
+MODES = ("bilateral", "autonomous", "direct")
 
 
 class Rig:
-    """Leader and follower (mode "bilateral") or the follower alone (mode "autonomous") in one MuJoCo world."""
+    """Leader and follower (mode "bilateral"), the follower alone under the autonomous law ("autonomous"), or the
+    follower alone moved by the hand with gravity compensation only ("direct" teaching)."""
 
     def __init__(self, scene: SceneConfig, gains: Gains, mode: str = "bilateral",
                  encoder_resolution_rad: float = ENCODER_RESOLUTION_RAD, sensor_noise_rad: float = 0.0,
                  rng: np.random.Generator | None = None):
-        if mode not in ("bilateral", "autonomous"):
-            raise ValueError(f"rig mode must be 'bilateral' or 'autonomous', got {mode!r}")
+        if mode not in MODES:
+            raise ValueError(f"rig mode must be one of {MODES}, got {mode!r}")
         if sensor_noise_rad > 0 and rng is None:
             raise ValueError("sensor_noise_rad > 0 needs an rng")
         self.scene, self.gains, self.mode = scene, gains, mode
@@ -51,7 +55,8 @@ class Rig:
             self.controller = BilateralController(gains, self.leader_arm, self.follower_arm)
         else:
             self.leader_arm = None
-            self.controller = AutonomousController(gains, self.follower_arm)
+            controller = GravityCompensation if mode == "direct" else AutonomousController
+            self.controller = controller(gains, self.follower_arm)
         self._n = n
         self._res = encoder_resolution_rad
         self._noise = sensor_noise_rad
@@ -62,11 +67,13 @@ class Rig:
         self.follower_tip_pos = d.site_xpos[site("follower_tip")]  # views into MjData stay valid
         self._follower_dofs = slice(n - 3, n)
         self.hand_force = np.zeros(3)
-        if bilateral:
-            self._leader_site = site("leader_tip")
-            self._leader_tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "leader_tool")
-            self.leader_tip_pos = d.site_xpos[self._leader_site]
-            self.leader_tip_vel = np.zeros(3)
+        self._hand_held = bilateral or mode == "direct"
+        if self._hand_held:  # the hand holds the leader's stylus, or in direct teaching the follower's tool
+            held = "leader" if bilateral else "follower"
+            self._hand_site = site(f"{held}_tip")
+            self._hand_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{held}_tool")
+            self.hand_tip_pos = d.site_xpos[self._hand_site]
+            self.hand_tip_vel = np.zeros(3)
             self._jacp = np.zeros((3, m.nv))
         self._zero3 = np.zeros(3)
         # views into MjData made once: attribute access on MjData builds a new array object each time
@@ -74,7 +81,6 @@ class Rig:
         self._qvel = d.qvel
         self._ctrl = d.ctrl[:n]
         self._qfrc_applied = d.qfrc_applied
-        self._bilateral = bilateral
         for g in range(m.ngeom):  # _ground_truth reads 3 constraint rows per contact (elliptic cone, condim 3)
             if m.geom_contype[g] and m.geom_condim[g] != 3:
                 raise ValueError("every colliding geom must have condim 3")
@@ -89,8 +95,9 @@ class Rig:
 
     @property
     def leader_offset_m(self) -> np.ndarray:
-        """Leader base relative to the follower base: same joint angles, same relative tip position."""
-        return LEADER_OFFSET_M
+        """Where the hand's body sits relative to the follower's frame: the leader's base offset (same joint angles,
+        same relative tip position), or zero in direct teaching."""
+        return LEADER_OFFSET_M if self.mode == "bilateral" else np.zeros(3)
 
     def reset(self, q_follower: np.ndarray = START_POSE_RAD, q_leader: np.ndarray | None = None) -> None:
         m, d = self.model, self.data
@@ -106,8 +113,8 @@ class Rig:
         self.normal_force_n = 0.0
         self.reaction_torque_true[:] = 0.0
         self.hand_force[:] = 0.0
-        if self.mode == "bilateral":
-            self._update_leader_tip_vel()
+        if self._hand_held:
+            self._update_hand_tip_vel()
 
     def _measure(self) -> None:
         """Encoder reading: optional Gaussian noise, then quantisation to the resolution (spec §2.2)."""
@@ -121,23 +128,23 @@ class Rig:
         np.rint(th, out=th)
         th *= self._res
 
-    def _update_leader_tip_vel(self) -> None:
-        mujoco.mj_jacSite(self.model, self.data, self._jacp, None, self._leader_site)
-        np.dot(self._jacp, self._qvel, out=self.leader_tip_vel)
+    def _update_hand_tip_vel(self) -> None:
+        mujoco.mj_jacSite(self.model, self.data, self._jacp, None, self._hand_site)
+        np.dot(self._jacp, self._qvel, out=self.hand_tip_vel)
 
     # -- the 1 ms tick -----------------------------------------------------------------------------------------
     def tick(self, hand: Hand | None = None) -> None:
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # kinematics and contacts at the current state
         self._measure()
-        push = self._bilateral and hand is not None
+        push = self._hand_held and hand is not None
         if push:
-            self._update_leader_tip_vel()
+            self._update_hand_tip_vel()
             hand.force(self, self.hand_force)
         self._ctrl[:] = self.controller.step(self.theta_measured)
         self._qfrc_applied[:] = 0.0  # mj_applyFT adds to its target
         if push:
-            mujoco.mj_applyFT(m, d, self.hand_force, self._zero3, self.leader_tip_pos, self._leader_tool,
+            mujoco.mj_applyFT(m, d, self.hand_force, self._zero3, self.hand_tip_pos, self._hand_body,
                               self._qfrc_applied)
         mujoco.mj_step2(m, d)
         self._ground_truth()
