@@ -89,8 +89,6 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
             raise RunError(f"{layer_dir}: holds a run with other training settings; pass --force to replace it")
     train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
     normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints)
-    scheme_model = BilateralModel(model_cfg)  # validates the config before anything is written
-    del scheme_model
     layer_dir.mkdir(parents=True, exist_ok=True)
     write_json(layer_dir / "config.json", config | {"train_episodes": train_ids, "val_episodes": val_ids})
     normaliser.save(layer_dir / "normaliser.json")

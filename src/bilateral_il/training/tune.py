@@ -15,7 +15,7 @@ import optuna
 
 from ..data import Episode
 from .runs import FREE_RUNNING, layer_configs, train_layer
-from .trainer import TrainConfig, evaluate  # noqa: F401 (evaluate documents what the objective is)
+from .trainer import TrainConfig
 
 
 def suggest_sizes(trial: optuna.Trial, model: str) -> tuple[dict, dict]:
