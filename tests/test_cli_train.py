@@ -110,3 +110,15 @@ def test_bench_reports_training_throughput():
     out = json.loads(r.stdout)
     assert out["sim_realtime_factor"] > 0
     assert set(out["train_steps_per_s"]) >= {"lstm", "cwrnn", "fsrnn", "mtrnn", "prop1-lower", "prop2-upper"}
+
+
+def test_trains_on_the_real_tue_recordings(tmp_path, capsys):
+    """1 joint at 2 kHz: the sizes come from the data, the decimation factor from the rate (40 phases)."""
+    from pathlib import Path
+    tue = sorted((Path(__file__).resolve().parent / "fixtures" / "tue-1dof-bilateral").glob("*.mat"))
+    assert main(["dataset", "import", *map(str, tue), "--out", str(tmp_path / "tue")]) == 0
+    capsys.readouterr()
+    assert main(["train", "--data", str(tmp_path / "tue"), "--model", "lstm", "--scheme", "fl2fl", "--ar", "5",
+                 "--epochs", "2", "--hidden", "8", "--val-fraction", "0.25", "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["train_sequences"] == 3 * 40 and metrics["val_sequences"] == 40
