@@ -134,6 +134,8 @@ def cmd_collect(args) -> int:
     from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
 
     reps = args.repetitions or default_repetitions(args.task, args.text)
+    if not (np.isfinite(args.dart_force_n) and 0 <= args.dart_force_n <= 1.0):
+        raise UsageError(f"--dart-force-n {args.dart_force_n} N is out of range: valid is 0 to 1 N")
     if args.task == "write":
         if not args.heights:
             raise UsageError("--task write needs --heights MM,MM,... (valid: "
@@ -150,7 +152,8 @@ def cmd_collect(args) -> int:
         tasks = [Task("wipe", repetitions=reps, tilt_deg=a) for a in args.tilts]
     out = Path(args.out)
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
-                                 args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching)
+                                 args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
+                                 args.dart_force_n)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -492,6 +495,9 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--out", required=True, help="dataset folder")
     col.add_argument("--force", action="store_true", help="replace an existing dataset")
     col.add_argument("--quiet", action="store_true", help="no progress bar")
+    col.add_argument("--dart-force-n", type=float, default=0.0,
+                     help="Deviation (option): push the follower with a random force of this std [N] (< 2 Hz, in the "
+                          "surface's plane) while the operator corrects, for recovery data (DART-style; default 0)")
     col.add_argument("--direct-teaching", action="store_true",
                      help="the hand moves the follower itself (gravity compensation only, no leader): a trajectory "
                           "for --drive-lower-with (the paper's experiment 3)")

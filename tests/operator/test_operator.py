@@ -88,3 +88,17 @@ def test_direct_teaching_moves_the_follower_alone():
     arrays, op, _ = demonstrate(Task("write", "L", paper_height_mm=45), preset("sim"), mode="direct")
     assert op.done and np.all(arrays["leader"] == 0.0)  # no leader: only the follower is kept
     assert arrays["normal_force_n"].max() > 0.3  # the hand pressed the pen on the paper through the follower
+
+
+def test_dart_perturbation_moves_the_follower_and_the_operator_corrects():
+    task = Task("write", "L", paper_height_mm=45)
+    clean, _, _ = demonstrate(task, preset("sim"), rng=np.random.default_rng(0))
+    pushed, op, _ = demonstrate(task, preset("sim"), rng=np.random.default_rng(0), dart_force_n=0.3)
+    assert op.done
+    gap = np.abs(pushed["follower"][:, 0::3] - pushed["leader"][:, 0::3]).max()
+    assert gap > np.abs(clean["follower"][:, 0::3] - clean["leader"][:, 0::3]).max()  # off the nominal path
+    from bilateral_il.tasks import judge_writing
+    from bilateral_il.operator.plan import writing_letters
+    verdict = judge_writing(task.frame.to_surface(pushed["tip_pos_m"]), pushed["normal_force_n"],
+                            writing_letters("L", 1, OperatorStyle()))
+    assert verdict["letters"][0]["segments"] == 1  # the operator still writes the letter

@@ -35,14 +35,14 @@ def condition_of(task: Task) -> dict:
 
 
 def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info: dict,
-                   sensor_noise_rad: float = 0.0, direct_teaching: bool = False) -> Episode:
+                   sensor_noise_rad: float = 0.0, direct_teaching: bool = False, dart_force_n: float = 0.0) -> Episode:
     style = OperatorStyle.sample(rng, NOMINAL_PRESS_N[task.kind])
     arrays, operator, strokes = demonstrate(task, gains, style, rng, sensor_noise_rad=sensor_noise_rad,
-                                            mode="direct" if direct_teaching else "bilateral")
+                                            mode="direct" if direct_teaching else "bilateral", dart_force_n=dart_force_n)
     meta = {"task_kind": task.kind, "text": task.text if task.kind == "write" else None,
             "repetitions": task.repetitions, "condition": condition_of(task), "seed": seed_info,
             "gains": asdict(gains), "controller_period_s": gains.control_period_s, "style": asdict(style),
-            "sensor_noise_rad": sensor_noise_rad, "felt_surface_w_m": operator.surface_w,
+            "sensor_noise_rad": sensor_noise_rad, "dart_force_n": dart_force_n, "felt_surface_w_m": operator.surface_w,
             "strokes_m": [np.round(s, 6).tolist() for s in strokes], "software": f"bilateral-il {__version__}",
             "source": "simulator", "robot_type": "touch_3dof_sim",
             "teaching": "direct (follower moved by hand; no leader, action is zero)" if direct_teaching else "4ch bilateral"}
@@ -50,7 +50,8 @@ def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info
 
 
 def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Gains, out: Path, force: bool = False,
-            sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False):
+            sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False,
+            dart_force_n: float = 0.0):
     """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out."""
     for task in tasks:
         check_reachable(task)
@@ -60,7 +61,8 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
     bar = tqdm(jobs, desc="collect", unit="ep", disable=not progress)
     for i, (task, k) in enumerate(bar):
         rng = np.random.default_rng(children[i])
-        ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad, direct_teaching)
+        ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad, direct_teaching,
+                            dart_force_n)
         episodes.append(ep)
         sim_s += ep.duration_s
         bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x")

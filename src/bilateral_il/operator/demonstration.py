@@ -98,17 +98,25 @@ def _check_strokes_reachable(task: Task, frame, strokes: list[np.ndarray], cfg: 
 
 def demonstrate(task: Task, gains: Gains, style: OperatorStyle = OperatorStyle(), rng: np.random.Generator | None = None,
                 max_seconds: float | None = None, sensor_noise_rad: float = 0.0, cfg: OperatorConfig | None = None,
-                mode: str = "bilateral") -> tuple[dict, ScriptedOperator, list]:
+                mode: str = "bilateral", dart_force_n: float = 0.0) -> tuple[dict, ScriptedOperator, list]:
     """Run one demonstration to the end of the operator's plan (or max_seconds); returns the recorded arrays.
     mode "bilateral" is 4ch teleoperation; "direct" is direct teaching: the hand moves the follower itself, whose
-    motors only carry its weight."""
+    motors only carry its weight. dart_force_n > 0 pushes the follower's tool with a random force of that standard
+    deviation (below 2 Hz, in the surface's plane) while the operator corrects through the leader (DART-style
+    recovery data)."""
     rig = Rig(task.scene, gains, mode, sensor_noise_rad=sensor_noise_rad, rng=rng)
     operator, strokes = make_operator(task, rig.leader_offset_m, style, rng, cfg)
     q0 = inverse(operator.start_position_m)
     rig.reset(q0)
     limit = operator.max_steps if max_seconds is None else min(operator.max_steps, int(round(max_seconds * 1000)))
     rec = Recording(limit)
+    pushes = None
+    if dart_force_n > 0:
+        if rng is None:
+            raise ValueError("dart_force_n > 0 needs an rng")
+        plane = OperatorStyle(path_noise_m=1.0).hand_noise(rng, limit + 1, 1e-3)  # unit-std, < 2 Hz, (u, v)
+        pushes = dart_force_n * (plane @ task.frame.basis[:2])
     while rec.steps < limit and not operator.done:
-        rig.tick(operator)
+        rig.tick(operator, None if pushes is None else pushes[rec.steps])
         rec.record(rig, operator.phase, operator.stroke)
     return rec.arrays(), operator, strokes

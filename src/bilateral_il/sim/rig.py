@@ -65,6 +65,7 @@ class Rig:
         self._noise_buf = np.zeros(n)
         site = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)  # noqa: E731
         self.follower_tip_pos = d.site_xpos[site("follower_tip")]  # views into MjData stay valid
+        self._follower_tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "follower_tool")
         self._follower_dofs = slice(n - 3, n)
         self.hand_force = np.zeros(3)
         self._hand_held = bilateral or mode == "direct"
@@ -133,19 +134,23 @@ class Rig:
         np.dot(self._jacp, self._qvel, out=self.hand_tip_vel)
 
     # -- the 1 ms tick -----------------------------------------------------------------------------------------
-    def tick(self, hand: Hand | None = None) -> None:
+    def tick(self, hand: Hand | None = None, push: np.ndarray | None = None) -> None:
+        """One 1 ms tick; `push` is an optional extra force on the follower's tool tip [N] (3,), a disturbance such
+        as the DART-style perturbation of a demonstration."""
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)  # kinematics and contacts at the current state
         self._measure()
-        push = self._hand_held and hand is not None
-        if push:
+        held = self._hand_held and hand is not None
+        if held:
             self._update_hand_tip_vel()
             hand.force(self, self.hand_force)
         self._ctrl[:] = self.controller.step(self.theta_measured)
         self._qfrc_applied[:] = 0.0  # mj_applyFT adds to its target
-        if push:
+        if held:
             mujoco.mj_applyFT(m, d, self.hand_force, self._zero3, self.hand_tip_pos, self._hand_body,
                               self._qfrc_applied)
+        if push is not None:
+            mujoco.mj_applyFT(m, d, push, self._zero3, self.follower_tip_pos, self._follower_tool, self._qfrc_applied)
         mujoco.mj_step2(m, d)
         self._ground_truth()
 
