@@ -14,7 +14,7 @@ from ..control import Gains, preset
 from ..operator import OperatorStyle, Task, make_operator, paper_frame
 from ..operator.hand import ScriptedOperator
 from ..operator.plan import OperatorConfig, Segment, stroke_plan
-from ..sim import Rig, SceneConfig, inverse
+from ..sim import Rig, inverse
 from ..sim.recording import Recording
 from .rig_demo import tracking_figures
 

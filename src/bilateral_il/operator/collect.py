@@ -59,7 +59,7 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
     jobs = [(task, k) for task in tasks for k in range(episodes_per_condition)]
     episodes, sim_s, t0 = [], 0.0, time.perf_counter()
     bar = tqdm(jobs, desc="collect", unit="ep", disable=not progress)
-    for i, (task, k) in enumerate(bar):
+    for i, (task, _) in enumerate(bar):
         rng = np.random.default_rng(children[i])
         ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad, direct_teaching,
                             dart_force_n)
