@@ -1,6 +1,5 @@
 """Spec §10 acceptance tests on the real MuJoCo rig, with the thresholds of the foundation issue."""
 
-import pytest
 
 from bilateral_il.control import preset
 from bilateral_il.evaluation import sim_check
