@@ -114,3 +114,30 @@ def test_not_a_dataset(tmp_path):
         load_dataset(tmp_path / "x")
     with pytest.raises(DatasetError, match="not a dataset; choose another"):
         write_episodes(tmp_path / "x", [_episode()])
+
+
+def test_reads_a_lerobot_v3_dataset_with_these_channels(tmp_path):
+    """A dataset as LeRobot writes it (no bilateral-il keys, variable-length list columns, several episodes per
+    file) loads as long as it carries observation.state and action in the j1.pos, j1.vel, j1.torque layout."""
+    root = tmp_path / "lerobot"
+    (root / "meta/episodes/chunk-000").mkdir(parents=True)
+    (root / "data/chunk-000").mkdir(parents=True)
+    names = ["j1.pos", "j1.vel", "j1.torque"]
+    info = {"codebase_version": "v3.0", "robot_type": "openarm", "total_episodes": 2, "total_frames": 7,
+            "total_tasks": 1, "fps": 1000, "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "features": {"observation.state": {"dtype": "float32", "shape": [3], "names": names},
+                         "action": {"dtype": "float32", "shape": [3], "names": names}}}
+    (root / "meta/info.json").write_text(json.dumps(info))
+    rows = [[0.1 * i, 0.0, 0.01 * i] for i in range(7)]
+    pq.write_table(pa.table({"observation.state": pa.array(rows, pa.list_(pa.float32())),
+                             "action": pa.array(rows, pa.list_(pa.float32())),
+                             "episode_index": [0, 0, 0, 1, 1, 1, 1], "index": list(range(7)),
+                             "frame_index": [0, 1, 2, 0, 1, 2, 3], "timestamp": [0.0] * 7, "task_index": [0] * 7}),
+                   root / "data/chunk-000/file-000.parquet")
+    pq.write_table(pa.table({"episode_index": [0, 1], "tasks": [["pick"], ["pick"]], "length": [3, 4],
+                             "data/chunk_index": [0, 0], "data/file_index": [0, 0],
+                             "dataset_from_index": [0, 3], "dataset_to_index": [3, 7]}),
+                   root / "meta/episodes/chunk-000/file-000.parquet")
+    eps = load_dataset(root)
+    assert [e.length for e in eps] == [3, 4] and eps[1].n_joints == 1 and eps[0].task == "pick"
+    np.testing.assert_allclose(eps[1].follower[0], [0.3, 0.0, 0.03], rtol=1e-6)

@@ -88,3 +88,31 @@ def test_a_gap_without_motion_is_invisible_but_a_return_to_the_same_point_is_not
     away = still.copy()
     away[205:225, 2] = 0.008  # during the gap it lifts and comes back down where it lifted (B's two bumps)
     assert len(contact_runs(fn, positions=away)) == 2
+
+
+def test_letters_out_of_place_fail():
+    letters = writing_letters("AB", 1, OperatorStyle())
+    uvw, fn = _ink_from_template(letters)
+    from bilateral_il.tasks import judge_writing
+    assert judge_writing(uvw, fn, letters)["success"]
+    # the same strokes with the B written 10 mm lower than its place
+    b_start = sum(len(resample(s, 0.0001)) + 300 for s in letters[0][1])
+    moved = uvw.copy()
+    moved[b_start:, 1] -= 0.010
+    verdict = judge_writing(moved, fn, letters)
+    assert not verdict["success"] and any("out of place" in r for r in verdict["reasons"])
+
+
+def test_wiping_judge_coverage_and_contact():
+    from bilateral_il.tasks import judge_wiping
+    line = np.stack([np.linspace(-0.02, 0.02, 2000), np.zeros(2000)], axis=1)
+    back_and_forth = np.concatenate([line, line[::-1], line, line[::-1]])
+    fn = np.full(len(back_and_forth), 1.0)
+    ok = judge_wiping(back_and_forth, fn, [line])
+    assert ok["success"] and ok["coverage"][0] > 0.9 and ok["contact_ratio"] == 1.0
+    fn[3000:3100] = 0.0  # a 100 ms loss of contact in the middle of the wipe
+    fn[5000:5100] = 0.0
+    bad = judge_wiping(back_and_forth, fn, [line])
+    assert bad["contact_ratio"] < 1.0
+    far = judge_wiping(back_and_forth + [0.0, 0.03], np.full(len(fn), 1.0), [line])
+    assert not far["success"] and "erased" in far["reasons"][0]

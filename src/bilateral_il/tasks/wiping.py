@@ -15,6 +15,8 @@ ERASE_FORCE_N = 0.2
 ERASE_SLIDE_M = 0.010
 FACE_HALF_M = (0.010, 0.012)  # the eraser's face, (u, v) half sizes: 20 x 24 mm
 COVERAGE_MIN = 0.9
+CONTACT_MIN = 0.95
+LIFT_MIN_S = 0.5  # the eraser lifts only between directions; a shorter loss of contact is a failure to hold it
 MEAN_FORCE_RANGE_N = (0.5, 3.0)
 STEP_M = 0.0005  # the trace is walked in 0.5 mm steps
 
@@ -59,8 +61,21 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
         directions.append(float(erased[target].mean()))
     down = normal_force_n > ERASE_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(np.int8), [0]])))
+    spans, in_contact = [], 0  # contact runs joined across gaps shorter than a deliberate lift
+    for a, b in zip(edges[0::2], edges[1::2]):
+        if spans and (a - spans[-1][1]) * 1e-3 < LIFT_MIN_S:
+            spans[-1][1] = b
+        else:
+            spans.append([a, b])
+        in_contact += b - a
+    span_ticks = sum(b - a for a, b in spans)
+    contact = in_contact / span_ticks if span_ticks else 0.0
     reasons = [f"direction {i + 1}: {100 * c:.0f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
                for i, c in enumerate(directions) if c < COVERAGE_MIN]
     if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
         reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
-    return {"success": not reasons, "reasons": reasons, "coverage": directions, "mean_force_n": mean_f}
+    if contact < CONTACT_MIN:
+        reasons.append(f"contact {100 * contact:.1f} % of wiping time, need {100 * CONTACT_MIN:.0f} %")
+    return {"success": not reasons, "reasons": reasons, "coverage": directions, "mean_force_n": mean_f,
+            "contact_ratio": contact}

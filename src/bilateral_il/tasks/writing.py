@@ -91,6 +91,10 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     return out
 
 
+PLACE_TOLERANCE_MM = 5.0
+"""Letters keep their places: the best translations of the letters of one run differ by at most this much. Each
+letter is aligned on its own, so without this a text written as letters piled on one spot would pass; the
+demonstrations' letters agree to about 1 mm."""
 MEAN_FORCE_RANGE_N = (0.2, 1.5)
 """Mean pen force while in contact (spec §8.1 point 2): enough to leave ink, below what tears paper."""
 MAX_FORCE_N = 3.0
@@ -109,6 +113,11 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     reasons = [f"letter {j.index + 1} ({j.letter}): {r}" for j in judged for r in j.reasons]
     if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
         reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
+    offsets = np.array([j.offset_mm for j in judged if j.segments], float)
+    if len(offsets) > 1:
+        spread = float(np.max(np.linalg.norm(offsets[:, None] - offsets[None], axis=2)))
+        if spread > PLACE_TOLERANCE_MM:
+            reasons.append(f"letters out of place: their offsets differ by {spread:.1f} mm > {PLACE_TOLERANCE_MM} mm")
     if normal_force_n.max() >= MAX_FORCE_N:
         reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
