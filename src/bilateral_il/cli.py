@@ -668,8 +668,9 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--seed", type=int, default=0, help="random seed (the checks are deterministic; default 0)")
     check.set_defaults(func=cmd_sim_check)
 
-    bench = sub.add_parser("bench", help="benchmarks (simulator speed, ...)",
-                           description="Measure the speed of the pipeline's hot paths on one core.")
+    bench = sub.add_parser("bench", help="benchmarks: simulator speed, training throughput, inference latency",
+                           description="Measure the pipeline's hot paths on one core: sim_realtime_factor, "
+                                       "train_steps_per_s per core, policy_step_p99_ms, serve_roundtrip_p99_ms.")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     bench.set_defaults(func=cmd_bench)
