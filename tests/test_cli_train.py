@@ -10,12 +10,9 @@ import pytest
 from bilateral_il.cli import main
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    out = tmp_path_factory.mktemp("train") / "d"
-    assert main(["collect", "--text", "L", "--heights", "40,50", "--repetitions", "1", "--episodes-per-condition", "2",
-                 "--out", str(out), "--quiet"]) == 0
-    return out
+@pytest.fixture
+def data(small_write_dataset):
+    return small_write_dataset
 
 
 def bil(*args):

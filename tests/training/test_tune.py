@@ -12,12 +12,9 @@ import pytest
 from bilateral_il.cli import main
 
 
-@pytest.fixture(scope="module")
-def small_dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tune") / "d"
-    assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--episodes-per-condition", "3",
-                 "--out", str(out), "--quiet"]) == 0
-    return out
+@pytest.fixture
+def small_dataset(small_write_dataset):
+    return small_write_dataset
 
 
 TUNE = ["--model", "lstm", "--scheme", "f2fl", "--epochs", "2", "--checkpoint-every", "1", "--quiet"]
