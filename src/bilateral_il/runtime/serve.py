@@ -32,12 +32,16 @@ def state_message(t: int, state: np.ndarray) -> bytes:
 
 
 def read_exact(sock: socket.socket, n: int) -> bytes | None:
+    """n bytes, or None if the peer closed first; on a socket timeout, what arrived (shorter than n)."""
     buf = b""
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
-        if not chunk:
-            return None
-        buf += chunk
+    try:
+        while len(buf) < n:
+            chunk = sock.recv(n - len(buf))
+            if not chunk:
+                return None
+            buf += chunk
+    except socket.timeout:
+        pass
     return buf
 
 
@@ -79,7 +83,8 @@ class _Handler(socketserver.BaseRequestHandler):
             if kind != STATE:
                 self._error(f"unknown message type {kind!r}: expected R or S")
                 continue
-            body = self._read(sock, need)
+            sock.settimeout(MESSAGE_TIMEOUT_S)
+            body = read_exact(sock, need)
             if body is None:
                 return
             if len(body) != need:
@@ -92,20 +97,6 @@ class _Handler(socketserver.BaseRequestHandler):
                 continue
             sock.sendall(COMMAND + policy.step(state, t).astype("<f8").tobytes())
             armed = True
-
-    @staticmethod
-    def _read(sock: socket.socket, need: int) -> bytes | None:
-        sock.settimeout(MESSAGE_TIMEOUT_S)
-        buf = b""
-        try:
-            while len(buf) < need:
-                chunk = sock.recv(need - len(buf))
-                if not chunk:
-                    return None
-                buf += chunk
-        except socket.timeout:
-            pass
-        return buf
 
     def _error(self, message: str) -> None:
         data = message.encode()
