@@ -31,7 +31,7 @@ class MTRNNCore(nn.Module):
         self.d_in = self.d_out = d_in
         self.io, self.fast, self.slow = d_in, fast, slow
         n = d_in + fast + slow
-        self.W = nn.Parameter(torch.empty(n, n).uniform_(-0.1, 0.1))  # Deviation: Tps-F uses ±0.025; wider starts faster
+        self.W = nn.Parameter(torch.empty(n, n).uniform_(-0.1, 0.1))  # Deviation: Tps-F uses ±0.025; ±0.1 here, not tuned
         self.b = nn.Parameter(torch.zeros(n))
         io, cf, cs = slice(0, d_in), slice(d_in, d_in + fast), slice(d_in + fast, n)
         mask = torch.zeros(n, n)  # rows receive, columns send
