@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.preprocess import MinMaxNormaliser
+from ..data.preprocess import MODEL_PERIOD_S, MinMaxNormaliser
 from ..models import BilateralModel, GoalSpec, ModelConfig
 
 
@@ -92,9 +92,7 @@ class Policy:
         self.trajectory = None if drive_lower_with is None else np.asarray(drive_lower_with, float)
         self.reset()
 
-    @property
-    def model_period_s(self) -> float:
-        return 0.02
+    model_period_s = MODEL_PERIOD_S
 
     def reset(self) -> None:
         self.lower.reset()
@@ -146,7 +144,7 @@ class OraclePolicy:
     """A recorded leader trajectory through the policy interface: at model step t, the leader state recorded at
     t+1 (the model's target), read at the model period; held at its last sample after the recording ends."""
 
-    model_period_s = 0.02
+    model_period_s = MODEL_PERIOD_S
 
     def __init__(self, leader: np.ndarray, fps: float = 1000.0, phase: int = 0):
         stride = int(round(fps * self.model_period_s))
@@ -162,7 +160,7 @@ class OraclePolicy:
 class FrozenPolicy:
     """Holds one leader state forever: a policy that must fail."""
 
-    model_period_s = 0.02
+    model_period_s = MODEL_PERIOD_S
 
     def __init__(self, leader_state: np.ndarray):
         self.state = np.asarray(leader_state, float)

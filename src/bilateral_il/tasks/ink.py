@@ -21,21 +21,25 @@ INVISIBLE_GAP_S = 0.005
 INVISIBLE_GAP_M = 0.0005
 
 
+def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The [start, stop) ranges where a boolean series is true."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask).astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2])]
+
+
 def contact_runs(normal_force_n: np.ndarray, dt_s: float = 1e-3, positions: np.ndarray | None = None
                  ) -> list[tuple[int, int]]:
     """Pen-down segments as [start, stop) tick ranges: invisible gaps closed, touch-down bounces merged into the
     stroke that follows."""
-    down = np.asarray(normal_force_n) > INK_FORCE_N
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(np.int8), [0]])))
     runs: list[tuple[int, int]] = []
-    for a, b in zip(edges[0::2], edges[1::2]):
+    for a, b in runs_of(np.asarray(normal_force_n) > INK_FORCE_N):
         # the pen never left a line width of where it lifted (not: came back to the same point, as B's bumps do)
         unmoved = positions is not None and runs and \
             np.linalg.norm(positions[runs[-1][1]:a + 1] - positions[runs[-1][1] - 1], axis=1).max() < INVISIBLE_GAP_M
         if runs and ((a - runs[-1][1]) * dt_s < INVISIBLE_GAP_S or unmoved):
-            runs[-1] = (runs[-1][0], int(b))
+            runs[-1] = (runs[-1][0], b)
         else:
-            runs.append((int(a), int(b)))
+            runs.append((a, b))
     merged: list[tuple[int, int]] = []
     i = 0
     while i < len(runs):

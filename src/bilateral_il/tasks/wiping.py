@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .ink import runs_of
+
 CELL_M = 0.001
 ERASE_FORCE_N = 0.2
 ERASE_SLIDE_M = 0.010
@@ -61,9 +63,8 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
         directions.append(float(erased[target].mean()))
     down = normal_force_n > ERASE_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(np.int8), [0]])))
     spans, in_contact = [], 0  # contact runs joined across gaps shorter than a deliberate lift
-    for a, b in zip(edges[0::2], edges[1::2]):
+    for a, b in runs_of(down):
         if spans and (a - spans[-1][1]) * 1e-3 < LIFT_MIN_S:
             spans[-1][1] = b
         else:
