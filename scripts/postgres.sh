@@ -4,14 +4,17 @@
 set -euo pipefail
 exec 3>&1 1>&2  # everything but the URL goes to stderr
 if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then
-  apt-get update -qq >/dev/null
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+  log=$(mktemp)
+  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql; } \
+    </dev/null >"$log" 2>&1 3>&- || { cat "$log"; exit 1; }
 fi
 version=$(ls /usr/lib/postgresql | sort -n | tail -1)
 if ! pg_lsclusters -h 2>/dev/null | grep -q "^$version main"; then
-  pg_createcluster "$version" main >/dev/null
+  pg_createcluster "$version" main </dev/null >/dev/null 3>&-
 fi
-pg_ctlcluster "$version" main start 2>/dev/null || true
+# The server daemonises: it must hold none of the caller's pipes (fd 3 is `$(postgres.sh)`'s), or the caller never
+# sees EOF and waits forever. apt's post-install may start it too, hence the same redirections above.
+pg_ctlcluster "$version" main start </dev/null >/dev/null 2>&1 3>&- || true
 for _ in $(seq 30); do pg_isready -q && break; sleep 1; done
 su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname='bil'\"" | grep -q 1 || \
   su postgres -c "psql -qc \"CREATE USER bil WITH PASSWORD 'bil'\""
