@@ -15,9 +15,11 @@ fi
 # The server daemonises: it must hold none of the caller's pipes (fd 3 is `$(postgres.sh)`'s), or the caller never
 # sees EOF and waits forever. apt's post-install may start it too, hence the same redirections above.
 pg_ctlcluster "$version" main start </dev/null >/dev/null 2>&1 3>&- || true
-for _ in $(seq 30); do pg_isready -q && break; sleep 1; done
-su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname='bil'\"" | grep -q 1 || \
-  su postgres -c "psql -qc \"CREATE USER bil WITH PASSWORD 'bil'\""
-su postgres -c "psql -qtAc \"SELECT 1 FROM pg_database WHERE datname='bil'\"" | grep -q 1 || \
-  su postgres -c "psql -qc \"CREATE DATABASE bil OWNER bil\""
-echo "postgresql+psycopg2://bil:bil@localhost:5432/bil" >&3
+port=$(pg_lsclusters -h | awk -v v="$version" '$1 == v && $2 == "main" {print $3}')  # 5432 unless taken
+for _ in $(seq 30); do pg_isready -q -p "$port" && break; sleep 1; done
+pg_isready -q -p "$port" || { echo "PostgreSQL $version did not start on port $port"; exit 1; }
+su postgres -c "psql -p $port -qtAc \"SELECT 1 FROM pg_roles WHERE rolname='bil'\"" | grep -q 1 || \
+  su postgres -c "psql -p $port -qc \"CREATE USER bil WITH PASSWORD 'bil'\""
+su postgres -c "psql -p $port -qtAc \"SELECT 1 FROM pg_database WHERE datname='bil'\"" | grep -q 1 || \
+  su postgres -c "psql -p $port -qc \"CREATE DATABASE bil OWNER bil\""
+echo "postgresql+psycopg2://bil:bil@localhost:$port/bil" >&3
