@@ -262,12 +262,14 @@ def cmd_dataset(args) -> int:
 
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
+TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "lr", "batch_size", "chunk", "checkpoint_every", "val_fraction",
+                 "residual", "upper_hidden", *TRAIN_SIZE_FLAGS)
 
 
 def cmd_train(args) -> int:
     from .data import load_dataset
-    from .training import RunError, TrainConfig, layer_configs, train_layer
-    from .training.runs import copy_lower, write_hierarchy_manifest
+    from .training import RunError
+    from .training.runs import train_run
 
     settings = {}
     if args.config:
@@ -288,38 +290,17 @@ def cmd_train(args) -> int:
         raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
     if args.layer and model not in ("prop1", "prop2"):
         raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
+    if args.lower_from and model not in ("prop1", "prop2"):
+        raise UsageError("--lower-from applies to prop1 and prop2")
     episodes = _dataset_error(load_dataset, args.data)
-    n_joints = episodes[0].n_joints
-    sizes = {k: pick(k) for k in TRAIN_SIZE_FLAGS if pick(k) is not None}
-    upper_sizes = {"hidden": pick("upper_hidden")} if pick("upper_hidden") is not None else {}
+    options = {k: pick(k) for k in TRAIN_OPTIONS}
     try:
-        layers = layer_configs(model, scheme, n_joints, sizes, upper_sizes)
-    except (RunError, ValueError, TypeError) as e:
+        results = train_run(Path(args.out), episodes, model, scheme, options, args.seed, str(args.data), args.force,
+                            not args.quiet, args.layer, args.lower_from and Path(args.lower_from), args.stop_after_epoch)
+    except RunError as e:
         raise UsageError(str(e)) from None
-    run = Path(args.out)
-    want = ["model"] if "model" in layers else ([args.layer] if args.layer else ["upper", "lower"])
-    if args.lower_from:
-        if model not in ("prop1", "prop2"):
-            raise UsageError("--lower-from applies to prop1 and prop2")
-        _dataset_error(copy_lower, Path(args.lower_from), run, model, args.force)
-        want = [w for w in want if w != "lower"]
-    results = {}
-    for name in want:
-        model_cfg, grid = layers[name]
-        layer_ar = pick("upper_ar", ar) if name == "upper" else ar
-        try:
-            cfg = TrainConfig(epochs=pick("epochs", 100), ar=layer_ar, lr=pick("lr", 3e-3), batch_size=pick("batch_size", 16),
-                              chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every", 10), seed=args.seed,
-                              val_fraction=pick("val_fraction", 0.2))
-            layer_dir = run if name == "model" else run / name
-            results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, str(args.data), args.force and not args.lower_from,
-                                        not args.quiet, args.stop_after_epoch)
-        except RunError as e:
-            raise UsageError(str(e)) from None
-        except ValueError as e:
-            raise UsageError(f"--data {args.data}: {e}") from None
-    if "model" not in layers:
-        write_hierarchy_manifest(run, model, scheme, args.lower_from)
+    except (ValueError, TypeError) as e:
+        raise UsageError(f"--data {args.data}: {e}") from None
     print(json.dumps(results if len(results) != 1 else next(iter(results.values())), indent=2))
     return 0
 
@@ -576,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "tau_fast": "MTRNN fast time constant", "tau_slow": "MTRNN slow time constant",
                               "modules": "CW-RNN modules"}[flag])
     tr.add_argument("--upper-hidden", type=int, default=None, help="node size of the upper layer")
+    tr.add_argument("--residual", action="store_true", default=None,
+                    help="deviation from the paper (option): predict each target as the follower's present value "
+                         "plus a learned change, with one normalisation range shared by leader and follower")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")

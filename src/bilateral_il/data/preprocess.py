@@ -56,12 +56,20 @@ class MinMaxNormaliser:
     maximum: np.ndarray
 
     @staticmethod
-    def fit(sequences: list[np.ndarray], n_joints: int, robust_quantile: float | None = None) -> "MinMaxNormaliser":
+    def fit(sequences: list[np.ndarray], n_joints: int, robust_quantile: float | None = None,
+            shared: bool = False) -> "MinMaxNormaliser":
         x = np.concatenate(sequences)
         if robust_quantile is None:
             lo, hi = x.min(0), x.max(0)
         else:  # Deviation (option): ranges from quantiles, so rare spikes do not squeeze the rest (spec §12 point 9)
             lo, hi = np.quantile(x, robust_quantile, axis=0), np.quantile(x, 1 - robust_quantile, axis=0)
+        if shared:  # one range per quantity for leader and follower, torques symmetric about 0 (so −τ maps to −x)
+            n3 = 3 * n_joints
+            lo = np.tile(np.minimum(lo[:n3], lo[n3:]), 2)
+            hi = np.tile(np.maximum(hi[:n3], hi[n3:]), 2)
+            torque = np.arange(2, 2 * n3, 3)
+            bound = np.maximum(np.abs(lo[torque]), np.abs(hi[torque]))
+            lo[torque], hi[torque] = -bound, bound
         names = tuple(f"follower.{c}" for c in channel_names(n_joints)) + tuple(f"leader.{c}" for c in channel_names(n_joints))
         return MinMaxNormaliser(names, lo, hi)
 

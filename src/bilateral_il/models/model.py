@@ -28,6 +28,10 @@ class ModelConfig:
     core_kwargs: dict = field(default_factory=dict)
     """Sizes: lstm hidden/layers, mtrnn fast/slow/tau_*, cwrnn hidden/modules, fsrnn hidden/slow_period."""
     goal: GoalSpec | None = None
+    residual: bool = False
+    """Deviation (option): predict each target as the follower's present value of the same channel plus a
+    learned change (the leader's torque as minus the follower's, as 4ch control makes it); needs a normaliser that
+    shares one range between leader and follower (MinMaxNormaliser.fit(shared=True)). Off in the paper."""
 
     def __post_init__(self):
         if self.core not in CORES:
@@ -48,7 +52,8 @@ class ModelConfig:
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
         goal = GoalSpec(**d["goal"]) if d.get("goal") else None
-        return ModelConfig(d["core"], d["scheme"], d["n_joints"], dict(d.get("core_kwargs", {})), goal)
+        return ModelConfig(d["core"], d["scheme"], d["n_joints"], dict(d.get("core_kwargs", {})), goal,
+                           bool(d.get("residual", False)))
 
 
 class BilateralModel(nn.Module):
@@ -60,15 +65,24 @@ class BilateralModel(nn.Module):
         fb = self.scheme.feedback
         self.register_buffer("fb_out", torch.tensor([o for o, _ in fb], dtype=torch.long))
         self.register_buffer("fb_in", torch.tensor([i for _, i in fb], dtype=torch.long))
+        slots, signs = self.scheme.follower_base() if config.residual else ([], [])
+        self.register_buffer("base_slot", torch.tensor(slots, dtype=torch.long))
+        self.register_buffer("base_sign", torch.tensor(signs, dtype=torch.float32))
+
+    def _base(self, x: torch.Tensor) -> torch.Tensor | float:
+        """The residual option's starting point for each target: ± the present follower value of its channel."""
+        return x.index_select(-1, self.base_slot) * self.base_sign if self.config.residual else 0.0
 
     def init_state(self, batch: int):
         return self.core.init_state(batch)
 
     def step(self, x: torch.Tensor, state, t: int, goal: torch.Tensor | None = None):
         """x (B, d_in) normalised inputs at model step t (and the goal (B, G) for a lower layer) → ŷ (B, d_out)."""
+        base = self._base(x)
         if goal is not None:
             x = torch.cat([x, goal], dim=1)
-        return self.core.step(x, state, t)
+        y, state = self.core.step(x, state, t)
+        return y + base, state
 
     def feed_back(self, x: torch.Tensor, previous: torch.Tensor) -> torch.Tensor:
         """The scheduled-sampling input: x with its fed-back slots replaced by the previous prediction."""
@@ -87,6 +101,7 @@ class BilateralModel(nn.Module):
         if fused:  # teacher forcing: one fused call
             x = inputs if goals is None else torch.cat([inputs, goals], dim=2)
             y, state = self.core.sequence(x, state, t0)
+            y = y + self._base(inputs)
             return y, state, y[:, -1]
         outs = []
         for k in range(T):

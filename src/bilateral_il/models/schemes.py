@@ -16,6 +16,7 @@ class Scheme:
     """(horizon h, channel c): output j predicts s_{t+h}[c]."""
     feedback: tuple[tuple[int, int], ...]
     """(output j, input slot i): between ground-truth steps, input slot i at t takes output j of t−1."""
+    n_joints: int
 
     @property
     def d_in(self) -> int:
@@ -29,6 +30,17 @@ class Scheme:
     def max_horizon(self) -> int:
         return max(h for h, _ in self.targets)
 
+    def follower_base(self) -> tuple[list[int], list[int]]:
+        """For each target, the input slot of the follower's same channel and its sign: +1, but −1 for a leader
+        torque (4ch control drives τ_l to −τ_f). The residual option's starting point."""
+        n3 = 3 * self.n_joints
+        slots, signs = [], []
+        for _, c in self.targets:
+            k = c % n3
+            slots.append(self.inputs.index(k))
+            signs.append(-1 if c >= n3 and k % 3 == 2 else 1)
+        return slots, signs
+
 
 def _channels(n_joints: int) -> tuple[list[int], list[int], list[int]]:
     f = list(range(3 * n_joints))
@@ -38,16 +50,16 @@ def _channels(n_joints: int) -> tuple[list[int], list[int], list[int]]:
 def make_scheme(name: str, n_joints: int) -> Scheme:
     F, L, theta = _channels(n_joints)
     if name == "f2l":  # F_t → L_{t+1}; teacher forcing only: the output is not in the input's space
-        return Scheme(name, tuple(F), tuple((1, c) for c in L), ())
+        return Scheme(name, tuple(F), tuple((1, c) for c in L), (), n_joints)
     if name == "fl2fl":  # [F_t, L_t] → [F_{t+1}, L_{t+1}], the whole prediction fed back
-        return Scheme(name, tuple(F + L), tuple((1, c) for c in F + L), tuple((i, i) for i in range(len(F + L))))
+        return Scheme(name, tuple(F + L), tuple((1, c) for c in F + L), tuple((i, i) for i in range(len(F + L))), n_joints)
     if name == "f2fl":  # F_t → [F_{t+1}, L_{t+1}], only F̂ fed back
-        return Scheme(name, tuple(F), tuple((1, c) for c in F + L), tuple((i, i) for i in range(len(F))))
+        return Scheme(name, tuple(F), tuple((1, c) for c in F + L), tuple((i, i) for i in range(len(F))), n_joints)
     if name == "upper1":  # Proposed I upper: F_t → F_{t+20} on the 20-step grid, fed back
-        return Scheme(name, tuple(F), tuple((1, c) for c in F), tuple((i, i) for i in range(len(F))))
+        return Scheme(name, tuple(F), tuple((1, c) for c in F), tuple((i, i) for i in range(len(F))), n_joints)
     if name == "upper2":  # Proposed II upper: θ_f(t) → θ_f(t+10), …, θ_f(t+40) on the 10-step grid; θ̂_f(t+10) fed back
         return Scheme(name, tuple(theta), tuple((h, c) for h in (1, 2, 3, 4) for c in theta),
-                      tuple((i, i) for i in range(len(theta))))
+                      tuple((i, i) for i in range(len(theta))), n_joints)
     raise ValueError(f"unknown scheme {name!r}: expected f2l, fl2fl, f2fl, upper1 or upper2")
 
 

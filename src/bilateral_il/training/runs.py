@@ -88,7 +88,7 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
         if no_epochs(old["train"]) != no_epochs(cfg.to_dict()):
             raise RunError(f"{layer_dir}: holds a run with other training settings; pass --force to replace it")
     train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
-    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints)
+    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
     layer_dir.mkdir(parents=True, exist_ok=True)
     write_json(layer_dir / "config.json", config | {"train_episodes": train_ids, "val_episodes": val_ids})
     normaliser.save(layer_dir / "normaliser.json")
@@ -162,24 +162,59 @@ def loss_figure(path: Path, history: list[dict], hold: float, title: str) -> Non
     plt.close(fig)
 
 
-def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict):
+def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict, residual: bool = False):
     """(name, ModelConfig, grid) for each layer a --model trains: one for a flat core, upper and lower for a
-    hierarchy."""
+    hierarchy. `residual` applies to every layer, so a hierarchy's layers share one normaliser."""
     core = model if model in FLAT_CORES else "lstm"
     wrong = sorted(set(sizes) - set(DEFAULT_SIZES[core]))
     if wrong:
         raise RunError(f"--{wrong[0].replace('_', '-')} does not apply to --model {model} (its sizes: "
                        f"{', '.join('--' + k.replace('_', '-') for k in DEFAULT_SIZES[core])})")
     if model in FLAT_CORES:
-        return {"model": (ModelConfig(model, scheme, n_joints, DEFAULT_SIZES[model] | sizes), 1)}
+        return {"model": (ModelConfig(model, scheme, n_joints, DEFAULT_SIZES[model] | sizes, residual=residual), 1)}
     if model not in HIERARCHIES:
         raise RunError(f"unknown --model {model!r}: expected one of {', '.join(FLAT_CORES + HIERARCHIES)}")
     if scheme not in ("f2fl", "fl2fl"):
         raise RunError(f"a {model} lower layer is F2FL or FL2FL (paper §III-B/C), got --scheme {scheme}")
     upper_scheme, grid = UPPER[model]
-    upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes)
-    lower = ModelConfig("lstm", scheme, n_joints, DEFAULT_SIZES["lstm"] | sizes, GOALS[model])
+    upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes, residual=residual)
+    lower = ModelConfig("lstm", scheme, n_joints, DEFAULT_SIZES["lstm"] | sizes, GOALS[model], residual)
     return {"upper": (upper, grid), "lower": (lower, 1)}
+
+
+SIZE_KEYS = ("hidden", "layers", "fast", "slow", "tau_fast", "tau_slow", "modules")
+
+
+def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, settings: dict, seed: int = 0,
+              data_source: str = "", force: bool = False, progress: bool = True, layer: str | None = None,
+              lower_from: Path | None = None, stop_after_epoch: int | None = None) -> dict:
+    """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
+    (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
+    sizes by their flag names (ar, upper_ar, epochs, lr, batch_size, chunk, checkpoint_every, val_fraction,
+    residual, hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
+    run = Path(run)
+    pick = settings.get
+    sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
+    upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
+    layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)))
+    want = ["model"] if "model" in layers else ([layer] if layer else ["upper", "lower"])
+    if lower_from is not None:
+        copy_lower(Path(lower_from), run, model, force)
+        want = [w for w in want if w != "lower"]
+    results = {}
+    for name in want:
+        model_cfg, grid = layers[name]
+        ar = pick("ar") or 1
+        cfg = TrainConfig(epochs=pick("epochs") or 100, ar=(pick("upper_ar") or ar) if name == "upper" else ar,
+                          lr=pick("lr") or 3e-3, batch_size=pick("batch_size") or 16, chunk=pick("chunk"),
+                          checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
+                          val_fraction=pick("val_fraction") or 0.2)
+        layer_dir = run if name == "model" else run / name
+        results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
+                                    force and lower_from is None, progress, stop_after_epoch)
+    if "model" not in layers:
+        write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from))
+    return results
 
 
 def write_hierarchy_manifest(run: Path, model: str, scheme: str, lower_from: str | None = None) -> None:
