@@ -262,7 +262,7 @@ def cmd_dataset(args) -> int:
 
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
-TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "lr", "batch_size", "chunk", "checkpoint_every", "val_fraction",
+TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "chunk", "checkpoint_every", "val_fraction",
                  "residual", "upper_hidden", *TRAIN_SIZE_FLAGS)
 
 
@@ -361,34 +361,23 @@ def cmd_eval(args) -> int:
 
 
 def cmd_pe(args) -> int:
-    import pyarrow.parquet as pq
-
     from .data import channel_names, load_dataset
-    from .data.preprocess import decimate
-    from .evaluation.pe import pe_over_time
-    from .evaluation.plots import pe_figure
+    from .evaluation.pe import pe_figure_for_trial
 
     episodes = _dataset_error(load_dataset, args.data)
     trace = Path(args.trial)
     if not trace.exists():
         raise UsageError(f"--trial {trace}: no such file (an EVAL/episodes/*.parquet of bil eval)")
-    table = pq.read_table(trace)
-    follower = np.asarray(table.column("observation.state").combine_chunks().flatten().to_numpy()).reshape(-1, 9)
     names = channel_names(episodes[0].n_joints)
     wanted = args.channels.split(",")
     bad = [c for c in wanted if c not in names]
     if bad:
         raise UsageError(f"--channels {bad[0]!r} is not a channel; expected some of {', '.join(names)}")
-    run = follower[::20]
-    ref = decimate(episodes[args.episode])[0][:, :3 * episodes[0].n_joints]
-    curves = {}
-    for c in wanted:
-        i = names.index(c)
-        t, s = pe_over_time(run[:, i], ref[:, i], k=args.k, n=args.n, stride=args.stride, alpha=args.alpha, seed=args.seed)
-        curves[c] = (t * 0.02, s)
-    out = Path(args.out)
-    pe_figure(out, curves, f"PE divergence: {trace.name} against training episode {args.episode}")
-    print(json.dumps({c: {"mean": float(np.mean(s)), "max": float(np.max(s))} for c, (_, s) in curves.items()}, indent=2))
+    if not 0 <= args.episode < len(episodes):
+        raise UsageError(f"--episode {args.episode}: the dataset has episodes 0 to {len(episodes) - 1}")
+    summary = pe_figure_for_trial(episodes, args.episode, trace, wanted, Path(args.out), k=args.k, n=args.n,
+                                  stride=args.stride, alpha=args.alpha, seed=args.seed)
+    print(json.dumps(summary, indent=2))
     return 0
 
 
@@ -415,6 +404,28 @@ def cmd_sim_check(args) -> int:
     results = run_checks(preset(args.gains))
     print(json.dumps(results, indent=2))
     return 0 if results["passed"] else 1
+
+
+def cmd_experiment(args) -> int:
+    from .evaluation.experiment import ExperimentError, run_experiment
+    from .runtime.policy import PolicyError
+    from .training import RunError
+
+    if args.lower_from and args.experiment != "write-xyz":
+        raise UsageError("--lower-from applies to write-xyz (a write-abc run's Proposed II, e.g. ABC/runs/prop2-f2fl)")
+    if args.lower_from and not (Path(args.lower_from) / "lower" / "metrics.json").exists():
+        raise UsageError(f"--lower-from {args.lower_from}: no trained lower layer there (expected "
+                         f"{Path(args.lower_from) / 'lower' / 'metrics.json'})")
+    try:
+        summary = run_experiment(args.experiment, args.preset, Path(args.out), args.seed, args.force, not args.quiet,
+                                 args.gains, args.lower_from and Path(args.lower_from), args.tune)
+    except (ExperimentError, RunError, PolicyError) as e:
+        raise UsageError(str(e)) from None
+    print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
+                      "success_rate": {k: m["success_rate"] for k, m in summary["methods"].items()},
+                      "train_seconds": {k: round(m["train_seconds"], 1) for k, m in summary["methods"].items()},
+                      "wall_seconds": round(summary["wall_seconds"], 1)}, indent=2))
+    return 0
 
 
 def cmd_bench(args) -> int:
@@ -545,6 +556,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--ar", type=int, default=None, help="autoregressive number N (default 1)")
     tr.add_argument("--upper-ar", type=int, default=None, help="N of the upper layer when both train (default --ar)")
     tr.add_argument("--epochs", type=_positive_int, default=None, help="default 100")
+    tr.add_argument("--upper-epochs", type=_positive_int, default=None,
+                    help="epochs of the upper layer when both train (default --epochs; the paper trains the upper "
+                         "layer far longer: 40000 against 2400 epochs in experiment 2)")
     tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 3e-3)")
     tr.add_argument("--batch-size", type=_positive_int, default=None, help="sequences per batch (default 16)")
     tr.add_argument("--chunk", type=_positive_int, default=None, help="truncated-BPTT chunk in model steps")
@@ -651,6 +665,25 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--gains", default="sim", choices=("sim", "paper"), help="gain preset (default sim)")
     check.add_argument("--seed", type=int, default=0, help="random seed (the checks are deterministic; default 0)")
     check.set_defaults(func=cmd_sim_check)
+
+    ex = sub.add_parser("experiment", help="one of the paper's four experiments end to end (collect, train, eval, report)",
+                        description="Collect demonstrations at the paper's trained conditions (paper heights 70, 45, "
+                                    "20 mm; tilts 0, 10, 20 deg), train every method of the paper's tables, evaluate "
+                                    "each at the trained and held-out conditions (60, 35 mm; 5, 15 deg) with perturbed "
+                                    "trials, and write OUT/report.md, OUT/results.json and OUT/figures/. Presets: quick "
+                                    "(<= 15 min on 2 cores; Proposed I, LSTM AR 1 and 20, CW-RNN), standard (<= 60 min; "
+                                    "every method), paper (the paper's data and model sizes). Running the same command "
+                                    "again continues an interrupted experiment where it stopped.")
+    ex.add_argument("experiment", choices=("write-b", "write-abc", "write-xyz", "wipe"))
+    ex.add_argument("--preset", choices=("quick", "standard", "paper"), default="quick")
+    ex.add_argument("--out", required=True, help="experiment folder")
+    ex.add_argument("--seed", type=int, default=0)
+    ex.add_argument("--gains", choices=("sim", "paper"), default="sim", help="controller gain preset")
+    ex.add_argument("--tune", action="store_true", help="search each method's sizes with Optuna before training")
+    ex.add_argument("--lower-from", help="write-xyz: reuse this write-abc Proposed II run instead of training one")
+    ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
+    ex.add_argument("--quiet", action="store_true")
+    ex.set_defaults(func=cmd_experiment)
 
     bench = sub.add_parser("bench", help="benchmarks: simulator speed, training throughput, inference latency",
                            description="Measure the pipeline's hot paths on one core: sim_realtime_factor, "

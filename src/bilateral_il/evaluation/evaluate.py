@@ -68,8 +68,10 @@ def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict
 
 def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
              checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
-             progress: bool = True) -> dict:
-    info = run_task(run)
+             progress: bool = True, task: dict | None = None) -> dict:
+    """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
+    layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3)."""
+    info = run_task(run) | (task or {})
     policies = {c: Policy(run, c, drive_lower_with) for c in checkpoints}  # fails early on a missing checkpoint
     out = Path(out)
     per_episode = []

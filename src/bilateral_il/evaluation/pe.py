@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 SIGMA_FACTORS = (0.6, 0.8, 1.0, 1.2, 1.4)
@@ -98,3 +100,34 @@ def pe_over_time(run: np.ndarray, reference: np.ndarray, k: int = 10, n: int = 5
     scores = [symmetric_pe(hankel(run[t:t + n + k - 1], k).T, hankel(reference[t:t + n + k - 1], k).T, alpha, rng)
               for t in times]
     return times, np.array(scores)
+
+
+def trial_curves(episodes, episode_index: int, trial_parquet: Path, channels: list[str], k: int = 10, n: int = 50,
+                 stride: int = 10, alpha: float = 0.01, seed: int = 0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """PE divergence over time (s) of a `bil eval` trial's follower against a training episode, per channel."""
+    import pyarrow.parquet as pq
+
+    from ..data import channel_names
+    from ..data.preprocess import decimate
+
+    table = pq.read_table(trial_parquet)
+    n3 = 3 * episodes[0].n_joints
+    follower = np.asarray(table.column("observation.state").combine_chunks().flatten().to_numpy()).reshape(-1, n3)
+    names = channel_names(episodes[0].n_joints)
+    run = follower[::20]
+    ref = decimate(episodes[episode_index])[0][:, :n3]
+    curves = {}
+    for c in channels:
+        i = names.index(c)
+        t, s = pe_over_time(run[:, i], ref[:, i], k=k, n=n, stride=stride, alpha=alpha, seed=seed)
+        curves[c] = (t * 0.02, s)
+    return curves
+
+
+def pe_figure_for_trial(episodes, episode_index: int, trial_parquet: Path, channels: list[str], out: Path,
+                        **kwargs) -> dict[str, dict]:
+    from .plots import pe_figure
+
+    curves = trial_curves(episodes, episode_index, trial_parquet, channels, **kwargs)
+    pe_figure(out, curves, f"PE divergence: {Path(trial_parquet).name} against training episode {episode_index}")
+    return {c: {"mean": float(np.mean(s)), "max": float(np.max(s))} for c, (_, s) in curves.items()}

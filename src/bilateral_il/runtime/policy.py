@@ -65,9 +65,12 @@ class _Layer:
 
 
 class Policy:
-    """A flat model or a hierarchy from a run folder (see training/runs.py)."""
+    """A flat model or a hierarchy from a run folder (see training/runs.py). `checkpoint` picks the epoch of the
+    flat model or of the lower layer (the layers train for different numbers of epochs, as in the paper);
+    `upper_checkpoint` the upper layer's. None: the last."""
 
-    def __init__(self, run: Path, checkpoint: int | None = None, drive_lower_with: np.ndarray | None = None):
+    def __init__(self, run: Path, checkpoint: int | None = None, drive_lower_with: np.ndarray | None = None,
+                 upper_checkpoint: int | None = None):
         run = Path(run)
         if not (run / "config.json").exists():
             raise PolicyError(f"{run}: not a run folder (no config.json)")
@@ -75,7 +78,7 @@ class Policy:
         self.hierarchy = manifest.get("kind") == "hierarchy"
         if self.hierarchy:
             lower, norm, cfg = load_layer(run / "lower", checkpoint)
-            self.upper = None if drive_lower_with is not None else _Layer(*load_layer(run / "upper", checkpoint)[:2])
+            self.upper = None if drive_lower_with is not None else _Layer(*load_layer(run / "upper", upper_checkpoint)[:2])
             self.upper_period = {"prop1": 20, "prop2": 10}[manifest["model"]]
         else:
             lower, norm, cfg = load_layer(run, checkpoint)

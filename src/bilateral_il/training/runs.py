@@ -190,8 +190,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
               lower_from: Path | None = None, stop_after_epoch: int | None = None) -> dict:
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
-    sizes by their flag names (ar, upper_ar, epochs, lr, batch_size, chunk, checkpoint_every, val_fraction,
-    residual, hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
+    sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, chunk, checkpoint_every,
+    val_fraction, residual, hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
@@ -205,7 +205,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     for name in want:
         model_cfg, grid = layers[name]
         ar = pick("ar") or 1
-        cfg = TrainConfig(epochs=pick("epochs") or 100, ar=(pick("upper_ar") or ar) if name == "upper" else ar,
+        epochs = pick("epochs") or 100
+        cfg = TrainConfig(epochs=(pick("upper_epochs") or epochs) if name == "upper" else epochs,
+                          ar=(pick("upper_ar") or ar) if name == "upper" else ar,
                           lr=pick("lr") or 3e-3, batch_size=pick("batch_size") or 16, chunk=pick("chunk"),
                           checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
                           val_fraction=pick("val_fraction") or 0.2)

@@ -1,0 +1,422 @@
+"""`bil experiment`: one of the paper's four experiments end to end on the simulator. Collect demonstrations at the
+trained conditions → train each method → evaluate it at the trained and held-out conditions → DIR/results.json,
+DIR/report.md and figures. Each stage leaves its output in DIR and is skipped once that output is complete, so an
+interrupted experiment continues where it stopped (a training run resumes from its last checkpoint).
+
+DIR/experiment.json  what was asked (experiment, preset, seed); another request in the same DIR needs --force
+DIR/data/            the demonstrations (a dataset of `bil collect`)
+DIR/runs/<method>/   one run folder per method (`bil train`'s layout; `bil eval` accepts it)
+DIR/eval/<method>/   `bil eval`'s output for the selected checkpoints at every condition
+DIR/figures/         ink traces per method per condition, loss curves, the PE-divergence figure
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ..control import preset as gain_preset
+from ..data import load_dataset
+from ..data.preprocess import decimate
+from ..io import atomic_path, write_json
+from ..operator import Task
+from ..operator.collect import collect, default_repetitions
+from ..training.runs import train_run
+from .evaluate import evaluate
+
+TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
+HELD_OUT = {"write": (60.0, 35.0), "wipe": (5.0, 15.0)}
+
+
+@dataclass(frozen=True)
+class Method:
+    """A row of the paper's tables: a core or hierarchy, its scheme and the training options of `bil train`."""
+
+    model: str
+    scheme: str
+    settings: dict = field(default_factory=dict)
+    key_suffix: str = ""
+
+    @property
+    def key(self) -> str:
+        return f"{self.model}-{self.scheme}{self.key_suffix}"
+
+
+@dataclass(frozen=True)
+class Preset:
+    episodes_per_condition: int
+    repetitions: int | None
+    """Letters (or wipes) per episode; None: the paper's (4 B's, 3 ABC's, 2 wipes)."""
+    epochs: int
+    """Of a flat model and of a hierarchy's lower layer."""
+    upper_epochs: int
+    """Of a hierarchy's upper layer: cheap (20× fewer steps), and the paper trains it far longer (40000 epochs)."""
+    checkpoint_every: int
+    trials: int
+    """Perturbed trials per condition per selected checkpoint."""
+    selection: int
+    """Checkpoints tested: 1 (E_med) or 5 (E_med, E_med ± Δ, E_med ± 2Δ, the paper's)."""
+    size_scale: float
+    """Node sizes relative to the paper's Optuna results (spec-models §6)."""
+    methods: str
+    """"core": Proposed I, LSTM at AR 1 and 20, CW-RNN; "all": every method of the paper's table."""
+    tune_trials: int = 8
+    """Optuna trials per method with --tune (each trains for a quarter of `epochs`)."""
+
+
+PRESETS = {
+    "quick": Preset(episodes_per_condition=2, repetitions=2, epochs=60, upper_epochs=600, checkpoint_every=20,
+                    trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4),
+    "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
+                       trials=10, selection=1, size_scale=0.5, methods="all"),
+    "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
+                    trials=2, selection=5, size_scale=1.0, methods="all", tune_trials=20),
+}
+
+# The paper's Optuna results (spec-models §6), by experiment task: node sizes per method.
+PAPER_SIZES = {
+    "B": {"cwrnn": {"modules": 5, "hidden": 400}, "fsrnn": {"hidden": 650},
+          "mtrnn": {"fast": 550, "slow": 150, "tau_fast": 10.0, "tau_slow": 350.0}, "lstm": {"hidden": 200, "layers": 2},
+          "prop1": {"upper_hidden": 120, "hidden": 100}, "prop2": {"upper_hidden": 170, "hidden": 170}},
+    "ABC": {"cwrnn": {"modules": 4, "hidden": 480}, "fsrnn": {"hidden": 550},
+            "mtrnn": {"fast": 550, "slow": 250, "tau_fast": 10.0, "tau_slow": 150.0}, "lstm": {"hidden": 110, "layers": 1},
+            "prop1": {"upper_hidden": 120, "hidden": 100}, "prop2": {"upper_hidden": 170, "hidden": 170}},
+    "wipe": {"cwrnn": {"modules": 4, "hidden": 360}, "fsrnn": {"hidden": 850},
+             "mtrnn": {"fast": 550, "slow": 50, "tau_fast": 10.0, "tau_slow": 300.0}, "lstm": {"hidden": 200, "layers": 2},
+             "prop1": {"upper_hidden": 120, "hidden": 100}, "prop2": {"upper_hidden": 170, "hidden": 170}},
+}
+
+# The paper's reported results, set beside ours in the report (success per condition; training seconds on an
+# RTX 2080 SUPER, upper + lower for the hierarchies). Experiment 1 reports success at all five heights as a mark.
+PAPER_RESULTS = {
+    "write-b": {"lstm-f2fl-ar1": "failure", "lstm-f2fl-ar5": "failure", "lstm-f2fl-ar20": "success at all heights",
+                "cwrnn-f2fl": "success at all heights (AR 20)", "fsrnn-f2fl": "success at all heights (AR 20)",
+                "mtrnn-f2l": "success at all heights"},
+    "write-abc": {"success_rate": {"prop1-f2fl": {"70": 1.0, "60": 0.4, "45": 1.0, "35": 0.4, "20": 1.0},
+                                   "prop2-f2fl": {"70": 1.0, "60": 1.0, "45": 1.0, "35": 1.0, "20": 1.0},
+                                   "prop2-fl2fl": {"70": 1.0, "60": 0.0, "45": 1.0, "35": 1.0, "20": 1.0},
+                                   "cwrnn-f2fl": {"70": 0.4, "60": 0.4, "45": 0.4, "35": 0.8, "20": 0.8},
+                                   "fsrnn-f2fl": {"70": 0.8, "60": 0.4, "45": 0.6, "35": 0.2, "20": 0.2},
+                                   "mtrnn-f2l": {"70": 0.4, "60": 0.4, "45": 0.6, "35": 0.8, "20": 0.8}},
+                  "train_seconds": {"prop1-f2fl": 1300 + 898, "prop2-f2fl": 1815 + 183, "cwrnn-f2fl": 37816,
+                                    "mtrnn-f2l": 71024}},
+    "wipe": {"success_rate": {"prop1-f2fl": {"20": 1.0, "15": 1.0, "10": 0.8, "5": 0.8, "0": 1.0},
+                              "prop2-f2fl": {"20": 1.0, "15": 1.0, "10": 0.8, "5": 0.8, "0": 0.6},
+                              "prop2-fl2fl": {"20": 0.0, "15": 0.0, "10": 0.2, "5": 0.0, "0": 0.8},
+                              "cwrnn-f2fl": {"20": 0.4, "15": 0.6, "10": 0.0, "5": 0.4, "0": 0.8},
+                              "mtrnn-f2l": {"20": 1.0, "15": 0.8, "10": 1.0, "5": 0.8, "0": 1.0}},
+             "train_seconds": {"prop1-f2fl": 1344 + 3380, "prop2-f2fl": 3616 + 544, "mtrnn-f2l": 75324}},
+}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    kind: str
+    """"write" or "wipe"."""
+    text: str | None
+    sizes: str
+    """Which of PAPER_SIZES."""
+    hierarchy_ar: tuple[int, int]
+    """(upper, lower) autoregressive numbers of the hierarchies: experiment 2 used 5 and 1, experiment 4 5 and 5."""
+
+    def methods(self, which: str) -> list[Method]:
+        up, low = self.hierarchy_ar
+        prop = lambda m, s: Method(m, s, {"ar": low, "upper_ar": up})  # noqa: E731
+        if self.name == "write-xyz":  # the reused lower layer of write-abc's Proposed II, nothing trained on XYZ
+            return [prop("prop2", "f2fl")]
+        core = [prop("prop1", "f2fl"), Method("lstm", "f2fl", {"ar": 1}, "-ar1"), Method("lstm", "f2fl", {"ar": 20}, "-ar20"),
+                Method("cwrnn", "f2fl", {"ar": 20})]
+        if which == "core":
+            return core
+        baselines = [Method("fsrnn", "f2fl", {"ar": 20}), Method("mtrnn", "f2l", {"ar": 1}),
+                     Method("mtrnn", "fl2fl", {"ar": 1})]  # MTRNN FL2FL at 1: at 20 it did not finish in 24 h
+        hierarchies = [prop("prop1", "fl2fl"), prop("prop2", "f2fl"), prop("prop2", "fl2fl")]
+        if self.name == "write-b":  # the autoregressive-number study of experiment 1
+            return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": n}, f"-ar{n}") for n in (1, 5, 20)] + \
+                core[3:] + baselines
+        return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": 20}), core[3]] + baselines
+
+    def tasks(self, repetitions: int | None, conditions) -> list[Task]:
+        text = "ABC" if self.name == "write-xyz" else self.text
+        reps = repetitions or default_repetitions(self.kind, text or "")
+        if self.kind == "write":
+            return [Task("write", text, reps, paper_height_mm=c) for c in conditions]
+        return [Task("wipe", repetitions=reps, tilt_deg=c) for c in conditions]
+
+
+EXPERIMENTS = {
+    "write-b": Experiment("write-b", "write", "B", "B", (5, 1)),
+    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1)),
+    "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1)),
+    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
+}
+
+
+class ExperimentError(ValueError):
+    """An experiment folder that cannot be used as asked; the message says why."""
+
+
+def method_settings(method: Method, experiment: Experiment, preset: Preset) -> dict:
+    sizes = {k: (max(4, int(round(v * preset.size_scale))) if k in ("hidden", "upper_hidden", "fast", "slow") else v)
+             for k, v in PAPER_SIZES[experiment.sizes][method.model].items()}
+    if "modules" in sizes:  # CW-RNN modules split the hidden units evenly
+        sizes["hidden"] = max(1, round(sizes["hidden"] / sizes["modules"])) * sizes["modules"]
+    return {"epochs": preset.epochs, "upper_epochs": preset.upper_epochs, "checkpoint_every": preset.checkpoint_every,
+            **sizes, **method.settings}
+
+
+def tuned_sizes(method: Method, preset: Preset, episodes, out: Path, seed: int, progress: bool) -> dict:
+    """--tune: Optuna over the method's sizes (of its lower or only layer, and a hierarchy's upper node size) with
+    `bil tune`'s objective, each trial a quarter of the preset's epochs; the study resumes in out."""
+    from ..training import TrainConfig
+    from ..training.tune import tune
+
+    epochs = max(2, preset.epochs // 4)
+    cfg = TrainConfig(epochs=epochs, ar=method.settings.get("ar", 1), checkpoint_every=max(1, epochs // 4), seed=seed)
+    best = tune(episodes, method.model, method.scheme, None, cfg, preset.tune_trials, out, None, method.key,
+                progress)["best_params"] or {}
+    if "units_per_module" in best:
+        best = best | {"hidden": best["modules"] * best.pop("units_per_module")}
+    return best
+
+
+def selected_checkpoints(history: list[dict], epochs: int, every: int, count: int) -> list[int]:
+    """The paper's selection (§IV): E_med from the validation-loss curve (here: the checkpoint with the lowest
+    validation loss that leaves room for the window), then E_med, E_med ± Δ, E_med ± 2Δ. The paper's Δ = 1000 of
+    tens of thousands of epochs becomes a tenth of the run, a whole number of checkpoint intervals."""
+    ckpts = [h["epoch"] for h in history if h["val_loss"] != "" and h["epoch"] % every == 0]
+    loss = {h["epoch"]: float(h["val_loss"]) for h in history if h["val_loss"] != ""}
+    if count == 1:
+        return [min(ckpts, key=loss.get)]
+    delta = max(every, round(epochs / 10 / every) * every)
+    fits = [c for c in ckpts if c - 2 * delta >= every and c + 2 * delta <= epochs] or ckpts
+    e_med = min(fits, key=loss.get)
+    return [c for c in (e_med + k * delta for k in (-2, -1, 0, 1, 2)) if c in loss]
+
+
+def _history(run: Path) -> list[dict]:
+    import torch
+
+    layer = run / "lower" if (run / "lower").exists() else run
+    return torch.load(layer / "last.pt", weights_only=False)["history"]
+
+
+def _train_seconds(run: Path) -> float:
+    layers = [run / "upper", run / "lower"] if (run / "lower").exists() else [run]
+    return float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers))
+
+
+def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
+    layers = {run / "upper": settings["upper_epochs"], run / "lower": settings["epochs"]} if hierarchy else \
+        {run: settings["epochs"]}
+    return all((d / "metrics.json").exists() and json.loads((d / "metrics.json").read_text())["epochs"] == epochs
+               for d, epochs in layers.items())
+
+
+def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, progress: bool) -> dict:
+    """Experiment 3: the XYZ trajectory taught by moving the follower by hand, one per paper height."""
+    trajectories = {}
+    for h in heights:
+        path = out / f"xyz-{h:g}mm"
+        if not (path / "meta" / "info.json").exists():
+            collect([Task("write", "XYZ", repetitions, paper_height_mm=h)], 1, seed, gains, path, force=True,
+                    progress=progress, direct_teaching=True)
+        episode = load_dataset(path)[0]
+        trajectories[h] = (decimate(episode)[0][:, 0:3 * episode.n_joints:3], episode.duration_s)
+    return trajectories
+
+
+def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
+                   progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
+                   tune: bool = False) -> dict:
+    """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one)."""
+    if name not in EXPERIMENTS:
+        raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
+    if isinstance(preset_name, Preset):
+        preset, preset_name = preset_name, "custom"
+    elif preset_name in PRESETS:
+        preset = PRESETS[preset_name]
+    else:
+        raise ExperimentError(f"unknown preset {preset_name!r}: expected one of {', '.join(PRESETS)}")
+    experiment = EXPERIMENTS[name]
+    out = Path(out)
+    request = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name, "tune": tune,
+               "lower_from": None if lower_from is None else str(lower_from), "preset_settings": asdict(preset)}
+    if (out / "experiment.json").exists():
+        old = json.loads((out / "experiment.json").read_text())
+        if {k: old.get(k) for k in request} != request:
+            if not force:
+                raise ExperimentError(f"{out} holds another experiment ({old.get('experiment')} {old.get('preset')}, "
+                                      f"seed {old.get('seed')}); pass --force to replace it, or choose another --out")
+            shutil.rmtree(out)
+    elif out.exists() and any(out.iterdir()) and not force:
+        raise ExperimentError(f"{out} exists and is not an experiment folder; choose another --out or pass --force")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "experiment.json", request)
+    gains = gain_preset(gains_name)
+    trained, held_out = TRAINED[experiment.kind], HELD_OUT[experiment.kind]
+    key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
+    conditions = [{key: c} for c in sorted(trained + held_out)]
+    methods = experiment.methods(preset.methods)
+    started = time.perf_counter()
+
+    stages = ["collect"] + [f"{'tune and ' if tune else ''}train {m.key}" for m in methods] + [f"eval {m.key}" for m in methods] + ["report"]
+    bar = tqdm(stages, desc=name, unit="stage", disable=not progress, position=0)
+    steps = iter(bar)
+
+    def stage() -> None:
+        label = next(steps)
+        bar.set_postfix_str(label)
+
+    stage()  # collect
+    data = out / "data"
+    tasks = experiment.tasks(preset.repetitions, trained)
+    expected = len(tasks) * preset.episodes_per_condition
+    if lower_from is None and not ((data / "meta" / "info.json").exists() and
+                                   json.loads((data / "meta" / "info.json").read_text())["total_episodes"] == expected):
+        collect(tasks, preset.episodes_per_condition, seed, gains, data, force=True, progress=progress)
+    episodes = load_dataset(data) if lower_from is None else None
+
+    results: dict = {}
+    for m in methods:
+        stage()
+        run = out / "runs" / m.key
+        settings = method_settings(m, experiment, preset)
+        if name == "write-xyz" and lower_from is not None:
+            run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
+        else:
+            if tune:
+                settings |= tuned_sizes(m, preset, episodes, out / "tune" / m.key, seed, progress)
+            if not _trained(run, settings, m.model in ("prop1", "prop2")):
+                train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress)
+        results[m.key] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings}
+
+    trajectories = None
+    if name == "write-xyz":
+        trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
+    for m in methods:
+        stage()
+        run = Path(results[m.key]["run_dir"])
+        ckpts = selected_checkpoints(_history(run), preset.epochs, preset.checkpoint_every, preset.selection)
+        eval_dir = out / "eval" / m.key
+        if trajectories is None:
+            info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
+                                                    progress=progress)
+            per_condition = info["per_condition"]
+        else:  # one direct-teaching trajectory per height drives the lower layer
+            per_condition = {}
+            for cond in conditions:
+                trajectory, duration_s = trajectories[cond[key]]
+                sub = eval_dir / f"{cond[key]:g}"
+                info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts,
+                                                   drive_lower_with=trajectory, progress=progress,
+                                                   task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
+                per_condition.update(info["per_condition"])
+        results[m.key].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
+                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
+                               "eval_dir": str(eval_dir)})
+        metrics_dir = run / "lower" if (run / "lower").exists() else run
+        metrics = json.loads((metrics_dir / "metrics.json").read_text())
+        results[m.key].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})
+
+    stage()  # report
+    summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
+               "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {_cpus()} CPU cores",
+               "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
+                              "key": key},
+               "preset_settings": asdict(preset), "methods": results,
+               "wall_seconds": time.perf_counter() - started,
+               "paper": PAPER_RESULTS.get(name, {})}
+    figures(out, summary, episodes)
+    write_json(out / "results.json", summary)
+    with atomic_path(out / "report.md") as tmp:
+        tmp.write_text(report_markdown(summary))
+    bar.close()
+    return summary
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _evaluated(eval_dir: Path) -> dict | None:
+    path = eval_dir / "eval_info.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def figures(out: Path, summary: dict, episodes) -> None:
+    """Copy each method's ink traces and loss curves under DIR/figures; the PE-divergence figure of the first
+    method's first trial at the first trained condition against a training episode of that condition."""
+    fig = out / "figures"
+    fig.mkdir(exist_ok=True)
+    for key, r in summary["methods"].items():
+        for png in sorted(Path(r["eval_dir"]).rglob("ink-*.png")):
+            shutil.copyfile(png, fig / f"ink-{key}-{png.stem[4:]}.png")
+        run = Path(r["run_dir"])
+        for layer in ("", "upper", "lower"):
+            if (run / layer / "loss.png").exists():
+                shutil.copyfile(run / layer / "loss.png", fig / f"loss-{key}{'-' + layer if layer else ''}.png")
+    if episodes:
+        from .pe import pe_figure_for_trial
+
+        first = next(iter(summary["methods"].values()))
+        cond = summary["conditions"]["trained"][0]
+        trial = sorted((Path(first["eval_dir"]) / "episodes").glob(f"{cond}-trial00*.parquet"))
+        same = [i for i, e in enumerate(episodes) if f"{next(iter(e.meta['condition'].values())):g}" == cond]
+        if trial and same:
+            pe_figure_for_trial(episodes, same[0], trial[0], ["j1.pos", "j1.vel", "j1.torque"], fig / "pe-divergence.png")
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.0f} %"
+
+
+def report_markdown(s: dict) -> str:
+    trained, held = s["conditions"]["trained"], s["conditions"]["held_out"]
+    cols = sorted(trained + held, key=float, reverse=True)
+    unit = "mm" if s["conditions"]["key"] == "paper_height_mm" else "deg"
+    lines = [f"# {s['experiment']} ({s['preset']} preset)", "",
+             f"`bil experiment {s['experiment']} --preset {s['preset']} --seed {s['seed']}` on {s['date']}, "
+             f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min wall time in the invocation that finished it (stages "
+             "done by an earlier, interrupted one are not counted).", "",
+             "## Success rate per condition", "",
+             f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({s['preset_settings']['trials']} "
+             f"perturbed trials per condition × {s['preset_settings']['selection']} selected checkpoint(s)).", "",
+             "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " | checkpoints |",
+             "|---|" + "---|" * (len(cols) + 1)]
+    for key, r in s["methods"].items():
+        lines.append(f"| {key} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
+                     f" | {', '.join(map(str, r['checkpoints']))} |")
+    lines += ["", "## Training time", "",
+              "| method | train time (s, this machine) | val loss | hold-last-state val loss |", "|---|---|---|---|"]
+    for key, r in s["methods"].items():
+        lines.append(f"| {key} | {r['train_seconds']:.0f} | {r['val_loss']:.3g} | {r['hold_baseline_val_loss']:.3g} |")
+    paper = s.get("paper") or {}
+    if paper:
+        lines += ["", "## The paper's numbers (real rig, RTX 2080 SUPER)", ""]
+        if "success_rate" in paper:
+            lines += ["| method | " + " | ".join(f"{c} {unit}" for c in cols) + " | train time (s) |",
+                      "|---|" + "---|" * (len(cols) + 1)]
+            for key, rates in paper["success_rate"].items():
+                t = paper.get("train_seconds", {}).get(key)
+                lines.append(f"| {key} | " + " | ".join(_pct(rates.get(c)) for c in cols) + f" | {'' if t is None else t} |")
+        else:
+            lines += ["| method | result |", "|---|---|"] + [f"| {k} | {v} |" for k, v in paper.items()]
+    lines += ["", "## Figures", ""]
+    lines.append("Ink traces per method and condition: `figures/ink-<method>-<condition>.png`; loss curves: "
+                 "`figures/loss-<method>[-upper|-lower].png`; PE divergence: `figures/pe-divergence.png`.")
+    lines += ["", "Every number here is in results.json; every method's run folder is in `runs/` and can be "
+              "evaluated again with `bil eval`.", ""]
+    return "\n".join(lines)
+
+

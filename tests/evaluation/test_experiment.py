@@ -1,0 +1,61 @@
+"""`bil experiment` end to end on a tiny preset: collect → train every core method → eval → report; a second call
+resumes (nothing retrained) and a different request in the same folder is refused."""
+
+import json
+
+from bilateral_il.cli import main
+from bilateral_il.evaluation.experiment import EXPERIMENTS, PRESETS, Preset, run_experiment, selected_checkpoints
+
+TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
+              selection=1, size_scale=0.05, methods="core")
+
+
+def test_selection_is_e_med_and_its_window():
+    history = [{"epoch": e, "val_loss": abs(e - 60) + 1.0} for e in range(10, 101, 10)]
+    assert selected_checkpoints(history, 100, 10, 1) == [60]
+    assert selected_checkpoints(history, 100, 10, 5) == [40, 50, 60, 70, 80]  # Δ = a tenth of the run
+    history = [{"epoch": e, "val_loss": 1.0 / e} for e in range(10, 101, 10)]  # best at the end: the window fits
+    assert selected_checkpoints(history, 100, 10, 5) == [60, 70, 80, 90, 100]
+
+
+def test_method_keys_follow_the_papers_tables():
+    assert [m.key for m in EXPERIMENTS["write-b"].methods("core")] == ["prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20",
+                                                                      "cwrnn-f2fl"]
+    keys = [m.key for m in EXPERIMENTS["write-b"].methods("all")]
+    assert {"lstm-f2fl-ar1", "lstm-f2fl-ar5", "lstm-f2fl-ar20", "mtrnn-f2l", "mtrnn-fl2fl", "prop2-fl2fl"} <= set(keys)
+    assert len(keys) == len(set(keys))
+    assert "lstm-f2fl" in [m.key for m in EXPERIMENTS["write-abc"].methods("all")]
+    assert [m.key for m in EXPERIMENTS["write-xyz"].methods("all")] == ["prop2-f2fl"]
+    assert PRESETS["quick"].methods == "core" and PRESETS["paper"].selection == 5
+
+
+def test_write_b_end_to_end_and_resume(tmp_path):
+    out = tmp_path / "exp"
+    first = run_experiment("write-b", TINY, out, seed=3, progress=False)
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl"}
+    for key, m in results["methods"].items():
+        assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
+        assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
+        assert m["train_seconds"] > 0 and (out / "runs" / key / "config.json").exists()
+        assert m["run_dir"] == str(out / "runs" / key)
+    assert results["conditions"]["held_out"] == ["60", "35"]
+    report = (out / "report.md").read_text()
+    assert "| prop1-f2fl |" in report and "35 mm*" in report
+    assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
+    assert (out / "figures" / "loss-prop1-f2fl-upper.png").exists()
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")}
+    second = run_experiment("write-b", TINY, out, seed=3, progress=False)  # resumes: nothing trained again
+    assert {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")} == mtimes
+    assert {k: m["success_rate"] for k, m in second["methods"].items()} == \
+        {k: m["success_rate"] for k, m in first["methods"].items()}
+    assert main(["experiment", "write-b", "--preset", "quick", "--out", str(out), "--quiet"]) == 2  # another request
+
+
+def test_experiment_cli_errors(tmp_path, capsys):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "mine.txt").write_text("a user's file")
+    assert main(["experiment", "write-b", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert "not an experiment folder" in capsys.readouterr().err
+    assert main(["experiment", "write-b", "--lower-from", str(tmp_path), "--out", str(tmp_path / "y")]) == 2
+    assert "applies to write-xyz" in capsys.readouterr().err
