@@ -431,6 +431,19 @@ def cmd_experiment(args) -> int:
 def cmd_bench(args) -> int:
     from .benchmarks import run_benchmarks
 
+    if args.train_cost:
+        from .benchmarks.train_cost import COST_METHODS, training_cost
+        from .data import load_dataset
+
+        methods = args.methods.split(",")
+        bad = [m for m in methods if m not in COST_METHODS]
+        if bad:
+            raise UsageError(f"--methods {bad[0]!r}: expected some of {', '.join(COST_METHODS)}")
+        if not args.budget_s > 0:
+            raise UsageError(f"--budget-s {args.budget_s}: must be > 0 seconds")
+        episodes = _dataset_error(load_dataset, args.train_cost)
+        print(json.dumps(training_cost(episodes, args.budget_s, args.seed, methods), indent=2))
+        return 0
     results = run_benchmarks(seed=args.seed)
     if args.json:
         print(json.dumps(results, indent=2))
@@ -687,8 +700,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks: simulator speed, training throughput, inference latency",
                            description="Measure the pipeline's hot paths on one core: sim_realtime_factor, "
-                                       "train_steps_per_s per core, policy_step_p99_ms, serve_roundtrip_p99_ms.")
+                                       "train_steps_per_s per core, policy_step_p99_ms, serve_roundtrip_p99_ms. "
+                                       "With --train-cost DATASET instead: the training time of Proposed I (both "
+                                       "layers), MTRNN and CW-RNN to one stopping rule on that dataset (the paper's "
+                                       "ABC set: 30 episodes), and Proposed I's share of each baseline's time.")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--train-cost", metavar="DATASET", help="measure training cost to the stopping rule on DATASET")
+    bench.add_argument("--budget-s", type=float, default=3600.0,
+                       help="--train-cost: training seconds per layer before extrapolating (default 3600)")
+    bench.add_argument("--methods", default="prop1-f2fl,mtrnn-f2l,cwrnn-f2fl", help="--train-cost: methods to time")
     bench.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     bench.set_defaults(func=cmd_bench)
     return p

@@ -8,6 +8,7 @@ import io
 import json
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from ..data import Episode
 from ..data.preprocess import MinMaxNormaliser, decimate, split_episodes
 from ..io import atomic_path, write_json
 from ..models import GOALS, UPPER, BilateralModel, ModelConfig
+from ..models.schemes import make_scheme
 from .data import hold_baseline_loss, model_tensors
 from .trainer import TrainConfig, evaluate, train
 
@@ -46,6 +48,28 @@ def split_sequences(episodes: list[Episode], val_fraction: float, seed: int):
     train_ids, val_ids = split_episodes(len(episodes), val_fraction, np.random.default_rng(seed))
     seqs = lambda ids: [s for i in ids for s in decimate(episodes[i])]  # noqa: E731
     return seqs(train_ids), seqs(val_ids), train_ids, val_ids
+
+
+@dataclass(frozen=True)
+class LayerData:
+    normaliser: MinMaxNormaliser
+    train: dict
+    val: dict
+    hold: float
+    """Validation loss of repeating the last state."""
+    train_ids: list[int]
+    val_ids: list[int]
+
+
+def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig, grid: int = 1) -> LayerData:
+    """Split by episode, fit the normaliser on the training episodes, and build both sets' tensors."""
+    train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
+    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
+    norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
+    scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
+    tensors = lambda seqs: model_tensors(norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal)  # noqa: E731
+    return LayerData(normaliser, tensors(train_seqs), tensors(val_seqs), hold_baseline_loss(norm(val_seqs), scheme, grid),
+                     train_ids, val_ids)
 
 
 def _checkpoint(model, optimiser, epoch: int, history: list[dict]) -> bytes:
@@ -87,17 +111,13 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
             raise RunError(f"{layer_dir}: holds a run with another model or data; pass --force to replace it")
         if no_epochs(old["train"]) != no_epochs(cfg.to_dict()):
             raise RunError(f"{layer_dir}: holds a run with other training settings; pass --force to replace it")
-    train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
-    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
+    d = layer_data(episodes, model_cfg, cfg, grid)
     layer_dir.mkdir(parents=True, exist_ok=True)
-    write_json(layer_dir / "config.json", config | {"train_episodes": train_ids, "val_episodes": val_ids})
-    normaliser.save(layer_dir / "normaliser.json")
-    norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
+    write_json(layer_dir / "config.json", config | {"train_episodes": d.train_ids, "val_episodes": d.val_ids})
+    d.normaliser.save(layer_dir / "normaliser.json")
     torch.manual_seed(cfg.seed)
     model = BilateralModel(model_cfg)
-    train_data = model_tensors(norm(train_seqs), model.scheme, model_cfg.n_joints, grid, model_cfg.goal)
-    val_data = model_tensors(norm(val_seqs), model.scheme, model_cfg.n_joints, grid, model_cfg.goal)
-    hold = hold_baseline_loss(norm(val_seqs), model.scheme, grid)
+    train_data, val_data, hold = d.train, d.val, d.hold
 
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, history = 0, []
@@ -129,7 +149,8 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     metrics = {"val_loss": evaluate(model, val_data, cfg.ar), "val_loss_teacher_forced": evaluate(model, val_data, 1),
                "val_loss_free_running": evaluate(model, val_data, FREE_RUNNING),
                "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
-               "epochs": cfg.epochs, "ar": cfg.ar, "train_sequences": len(train_seqs), "val_sequences": len(val_seqs)}
+               "epochs": cfg.epochs, "ar": cfg.ar, "train_sequences": len(d.train["inputs"]),
+               "val_sequences": len(d.val["inputs"])}
     write_json(layer_dir / "metrics.json", metrics)
     loss_figure(layer_dir / "loss.png", history, hold, str(layer_dir))
     return metrics

@@ -92,7 +92,8 @@ def evaluate(model: BilateralModel, data: dict, ar: int) -> float:
 def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainConfig, start_epoch: int = 0,
           optimiser: torch.optim.Optimizer | None = None, on_epoch=None, progress: bool = True) -> torch.optim.Optimizer:
     """Epochs start_epoch+1 … cfg.epochs. on_epoch(epoch, train_loss, val_loss or None, wall_s, optimiser) is
-    called after each (the caller writes logs and checkpoints)."""
+    called after each (the caller writes logs and checkpoints); wall_s is the epoch's training time, without its
+    validation pass."""
     optimiser = optimiser or torch.optim.Adam(model.parameters(), lr=cfg.lr)
     n = train_data["inputs"].shape[0]
     bar = tqdm(range(start_epoch + 1, cfg.epochs + 1), initial=start_epoch, total=cfg.epochs, desc="train",
@@ -103,11 +104,11 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
         losses = [run_sequences(model, {k: v[idx] for k, v in train_data.items()}, cfg.ar, cfg.chunk, optimiser,
                                 cfg.grad_clip) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
         train_loss = float(np.mean(losses))
+        wall = time.perf_counter() - t0  # training time: the validation pass is not counted
         val_loss = None
         if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs:
             model.eval()
             val_loss = evaluate(model, val_data, cfg.ar)
-        wall = time.perf_counter() - t0
         bar.set_postfix(loss=f"{train_loss:.2e}", val=f"{val_loss:.2e}" if val_loss is not None else "-")
         if on_epoch is not None:
             on_epoch(epoch, train_loss, val_loss, wall, optimiser)

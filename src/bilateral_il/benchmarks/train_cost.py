@@ -1,0 +1,89 @@
+"""Training cost to one stopping rule (paper §IV-B, Table "training time", experiment 2): Proposed I (upper and lower
+layer) against MTRNN (F2L) and CW-RNN (F2FL, AR 20), at the sizes the paper's Optuna found (spec-models §6).
+
+Stopping rule, the same for every layer: the validation loss at the layer's own autoregressive number falls below
+RULE_FACTOR × the validation loss of repeating the last state. Validation is computed after every epoch; the time
+counted is training time only (the epochs' wall time without their validation passes). A layer that has not met the rule when its budget runs out
+is extrapolated: log(validation loss) against training time, fitted by least squares over the second half of its
+epochs, solved for the rule's loss; with no downward trend the time is reported as not reachable (None).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..models import BilateralModel
+from ..training.runs import layer_configs, layer_data
+from ..training.trainer import TrainConfig, train
+
+RULE_FACTOR = 1.0
+COST_METHODS = {  # name: (model, scheme, sizes, upper sizes, {layer: AR}) at experiment 2's sizes and ARs
+    "prop1-f2fl": ("prop1", "f2fl", {"hidden": 100}, {"hidden": 120}, {"upper": 5, "lower": 1}),
+    "mtrnn-f2l": ("mtrnn", "f2l", {"fast": 550, "slow": 250, "tau_fast": 10.0, "tau_slow": 150.0}, {}, {"model": 1}),
+    "cwrnn-f2fl": ("cwrnn", "f2fl", {"hidden": 480, "modules": 4}, {}, {"model": 20}),
+}
+
+
+class _Done(Exception):
+    pass
+
+
+def extrapolate(times: np.ndarray, losses: np.ndarray, target: float) -> float | None:
+    """Training time at which the log-linear trend of the second half of the curve reaches target."""
+    half = len(times) // 2
+    t, y = np.asarray(times[half:], float), np.log(np.asarray(losses[half:], float))
+    if len(t) < 2 or np.ptp(t) == 0:
+        return None
+    slope, intercept = np.polyfit(t, y, 1)
+    if slope >= 0:
+        return None
+    return float((np.log(target) - intercept) / slope)
+
+
+def time_to_rule(episodes, model: str, scheme: str, sizes: dict, upper_sizes: dict, layer: str, ar: int,
+                 budget_s: float, seed: int = 0, batch_size: int = 16, progress: bool = True) -> dict:
+    model_cfg, grid = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes)[layer]
+    cfg = TrainConfig(epochs=10**6, ar=ar, batch_size=batch_size, checkpoint_every=1, seed=seed)
+    data = layer_data(episodes, model_cfg, cfg, grid)
+    target = RULE_FACTOR * data.hold
+    torch.manual_seed(seed)
+    net = BilateralModel(model_cfg)
+    times, losses = [], []
+
+    def on_epoch(epoch, train_loss, val_loss, wall, _opt):
+        times.append((times[-1] if times else 0.0) + wall)
+        losses.append(val_loss)
+        if val_loss <= target or times[-1] >= budget_s:
+            raise _Done()
+
+    try:
+        train(net, data.train, data.val, cfg, 0, None, on_epoch, progress)
+    except _Done:
+        pass
+    reached = bool(losses) and losses[-1] <= target
+    return {"layer": layer, "ar": ar, "epochs": len(times), "train_s": times[-1] if times else 0.0,
+            "s_per_epoch": float(np.mean(np.diff([0.0] + times))) if times else None,
+            "hold_val_loss": data.hold, "target_val_loss": target, "final_val_loss": losses[-1] if losses else None,
+            "best_val_loss": min(losses) if losses else None, "reached": reached,
+            "time_to_rule_s": times[-1] if reached else extrapolate(np.array(times), np.array(losses), target),
+            "extrapolated": not reached}
+
+
+def training_cost(episodes, budget_s: float = 3600.0, seed: int = 0, methods=tuple(COST_METHODS),
+                  progress: bool = True) -> dict:
+    """Per method and layer: epochs and training seconds to the stopping rule; the ratio of Proposed I's total to
+    each baseline's."""
+    out = {}
+    for name in methods:
+        model, scheme, sizes, upper_sizes, ars = COST_METHODS[name]
+        layers = {layer: time_to_rule(episodes, model, scheme, sizes, upper_sizes, layer, ar, budget_s, seed,
+                                      progress=progress) for layer, ar in ars.items()}
+        times = [r["time_to_rule_s"] for r in layers.values()]
+        out[name] = {"layers": layers, "time_to_rule_s": None if None in times else float(sum(times))}
+    prop = out.get("prop1-f2fl", {}).get("time_to_rule_s")
+    ratios = {name: (None if prop is None or r["time_to_rule_s"] is None else prop / r["time_to_rule_s"])
+              for name, r in out.items() if name != "prop1-f2fl"}
+    return {"rule": f"validation loss at the layer's AR <= {RULE_FACTOR:g} x hold-last-state loss",
+            "budget_s_per_layer": budget_s, "threads": torch.get_num_threads(), "methods": out,
+            "prop1_over_baseline": ratios}
