@@ -351,7 +351,7 @@ def cmd_eval(args) -> int:
     _fresh_output(out, args.force, ("eval_info.json",))
     try:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
-                          not args.hold, trajectory, not args.quiet)
+                          not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -418,7 +418,8 @@ def cmd_experiment(args) -> int:
                          f"{Path(args.lower_from) / 'lower' / 'metrics.json'})")
     try:
         summary = run_experiment(args.experiment, args.preset, Path(args.out), args.seed, args.force, not args.quiet,
-                                 args.gains, args.lower_from and Path(args.lower_from), args.tune)
+                                 args.gains, args.lower_from and Path(args.lower_from), args.tune,
+                                 args.methods.split(",") if args.methods else None, args.recipes.split(","))
     except (ExperimentError, RunError, PolicyError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
@@ -626,7 +627,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--heights", type=_floats("--heights"), help="paper heights [mm]")
     ev.add_argument("--tilts", type=_floats("--tilts"), help="board tilts [deg]")
     ev.add_argument("--trials", type=_positive_int, default=5)
-    ev.add_argument("--checkpoint", type=int, default=None, help="epoch of the checkpoint (default the last)")
+    ev.add_argument("--checkpoint", type=int, default=None,
+                    help="epoch of the checkpoint (a hierarchy's lower layer; default the last)")
+    ev.add_argument("--upper-checkpoint", type=int, default=None,
+                    help="epoch of a hierarchy's upper layer (default the last)")
     ev.add_argument("--checkpoints", type=lambda s: [int(x) for x in s.split(",")], default=None,
                     help="several epochs: the share that succeed per condition, as the paper's tables")
     ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower angles drive a Proposed II "
@@ -694,6 +698,10 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--gains", choices=("sim", "paper"), default="sim", help="controller gain preset")
     ex.add_argument("--tune", action="store_true", help="search each method's sizes with Optuna before training")
     ex.add_argument("--lower-from", help="write-xyz: reuse this write-abc Proposed II run instead of training one")
+    ex.add_argument("--methods", help="only these methods, by key (e.g. prop1-f2fl,lstm-f2fl-ar20)")
+    ex.add_argument("--recipes", default="paper",
+                    help="run each method under each of these recipes (the ablation): paper (the default), residual, "
+                         "dart, more-data, hold, lower-ar5; results are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

@@ -8,8 +8,16 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from bilateral_il.control import (PRESETS, ArmModel, AutonomousController, BilateralController, FourChannelLaw, Gains,
-                                  ObservedJoints, preset)
+from bilateral_il.control import (
+    PRESETS,
+    ArmModel,
+    AutonomousController,
+    BilateralController,
+    FourChannelLaw,
+    Gains,
+    ObservedJoints,
+    preset,
+)
 
 from .reference import ReferenceJoints
 

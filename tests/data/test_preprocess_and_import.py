@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bilateral_il.data import Episode, write_episodes, load_dataset
+from bilateral_il.data import Episode, load_dataset, write_episodes
 from bilateral_il.data.importers import import_csv, import_tue_mat, pseudo_derivative
 from bilateral_il.data.preprocess import MinMaxNormaliser, decimate, decimation_factor, split_episodes
 

@@ -8,8 +8,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bilateral_il.data import DatasetError, Episode, load_dataset, read_info, write_episodes
-from bilateral_il.data import store
+from bilateral_il.data import DatasetError, Episode, load_dataset, read_info, store, write_episodes
 
 
 def _episode(T=50, joints=3, fps=1000.0, seed=0, task="write B", sim=True):

@@ -12,10 +12,10 @@ TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3,
 
 def test_selection_is_e_med_and_its_window():
     history = [{"epoch": e, "val_loss": abs(e - 60) + 1.0} for e in range(10, 101, 10)]
-    assert selected_checkpoints(history, 100, 10, 1) == [60]
-    assert selected_checkpoints(history, 100, 10, 5) == [40, 50, 60, 70, 80]  # Δ = a tenth of the run
+    assert selected_checkpoints(history, 10, 1) == [60]
+    assert selected_checkpoints(history, 10, 5) == [40, 50, 60, 70, 80]  # Δ = a tenth of the run
     history = [{"epoch": e, "val_loss": 1.0 / e} for e in range(10, 101, 10)]  # best at the end: the window fits
-    assert selected_checkpoints(history, 100, 10, 5) == [60, 70, 80, 90, 100]
+    assert selected_checkpoints(history, 10, 5) == [60, 70, 80, 90, 100]
 
 
 def test_method_keys_follow_the_papers_tables():
@@ -59,3 +59,11 @@ def test_experiment_cli_errors(tmp_path, capsys):
     assert "not an experiment folder" in capsys.readouterr().err
     assert main(["experiment", "write-b", "--lower-from", str(tmp_path), "--out", str(tmp_path / "y")]) == 2
     assert "applies to write-xyz" in capsys.readouterr().err
+
+
+def test_unknown_methods_and_recipes_are_refused_before_any_work(tmp_path, capsys):
+    assert main(["experiment", "write-b", "--methods", "gru-f2fl", "--out", str(tmp_path / "a")]) == 2
+    assert "'gru-f2fl' is not a method of write-b" in capsys.readouterr().err
+    assert main(["experiment", "wipe", "--recipes", "paper,magic", "--out", str(tmp_path / "b")]) == 2
+    assert "--recipes 'magic'" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -97,8 +97,8 @@ def test_dart_perturbation_moves_the_follower_and_the_operator_corrects():
     assert op.done
     gap = np.abs(pushed["follower"][:, 0::3] - pushed["leader"][:, 0::3]).max()
     assert gap > np.abs(clean["follower"][:, 0::3] - clean["leader"][:, 0::3]).max()  # off the nominal path
-    from bilateral_il.tasks import judge_writing
     from bilateral_il.operator.plan import writing_letters
+    from bilateral_il.tasks import judge_writing
     verdict = judge_writing(task.frame.to_surface(pushed["tip_pos_m"]), pushed["normal_force_n"],
                             writing_letters("L", 1, OperatorStyle()))
     assert verdict["letters"][0]["segments"] == 1  # the operator still writes the letter

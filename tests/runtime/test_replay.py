@@ -1,5 +1,6 @@
 """Spec §10 T4: oracle replay of B demonstrations recorded at 45 mm, with the paper moved by ±5 mm."""
 
+import numpy as np
 import pytest
 
 from bilateral_il.control import preset
@@ -9,8 +10,6 @@ from bilateral_il.runtime import replay as replay_module
 from bilateral_il.runtime.replay import contact_figures, replay, shift_sweep
 from bilateral_il.sim import SceneConfig
 from bilateral_il.tasks import INK_FORCE_N
-
-import numpy as np
 
 
 @pytest.fixture(scope="module")

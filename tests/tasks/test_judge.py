@@ -5,8 +5,7 @@ import pytest
 
 from bilateral_il.operator import OperatorStyle
 from bilateral_il.operator.plan import writing_letters
-from bilateral_il.tasks import (BOUNCE_MAX_S, best_translation, contact_runs, frechet, hausdorff, judge_letters,
-                                resample)
+from bilateral_il.tasks import BOUNCE_MAX_S, best_translation, contact_runs, frechet, hausdorff, judge_letters, resample
 
 
 def test_contact_runs_merge_bounces_and_invisible_gaps():

@@ -19,7 +19,6 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from ..control import preset as gain_preset
@@ -69,6 +68,8 @@ class Preset:
     """"core": Proposed I, LSTM at AR 1 and 20, CW-RNN; "all": every method of the paper's table."""
     tune_trials: int = 8
     """Optuna trials per method with --tune (each trains for a quarter of `epochs`)."""
+    train_budget_s: float | None = None
+    """Training seconds per layer; a method still short of its epochs then stops there and is reported as such."""
 
 
 PRESETS = {
@@ -77,7 +78,7 @@ PRESETS = {
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="all"),
     "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
-                    trials=2, selection=5, size_scale=1.0, methods="all", tune_trials=20),
+                    trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=400.0),
 }
 
 # The paper's Optuna results (spec-models §6), by experiment task: node sizes per method.
@@ -160,6 +161,31 @@ EXPERIMENTS = {
 }
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """A departure from the paper's recipe (issue 6's ablations), applied on top of every method it runs with;
+    "paper" departs from nothing. Results of a recipe are keyed `<method>+<recipe>`."""
+
+    dart_force_n: float = 0.0
+    """Collect with DART-style pushes on the follower's tool (`bil collect --dart-force-n`)."""
+    data_scale: int = 1
+    """Demonstrations per condition, times the preset's."""
+    train: dict = field(default_factory=dict)
+    """`bil train` options over the method's (residual, ar, upper_epochs, …)."""
+    interpolate: bool = True
+    """Run time: interpolate the 50 Hz command over its 20 ms (False: hold it)."""
+
+
+RECIPES = {
+    "paper": Recipe(),
+    "residual": Recipe(train={"residual": True}),
+    "dart": Recipe(dart_force_n=0.3),
+    "more-data": Recipe(data_scale=4),
+    "hold": Recipe(interpolate=False),
+    "lower-ar5": Recipe(train={"ar": 5}),
+}
+
+
 class ExperimentError(ValueError):
     """An experiment folder that cannot be used as asked; the message says why."""
 
@@ -170,7 +196,7 @@ def method_settings(method: Method, experiment: Experiment, preset: Preset) -> d
     if "modules" in sizes:  # CW-RNN modules split the hidden units evenly
         sizes["hidden"] = max(1, round(sizes["hidden"] / sizes["modules"])) * sizes["modules"]
     return {"epochs": preset.epochs, "upper_epochs": preset.upper_epochs, "checkpoint_every": preset.checkpoint_every,
-            **sizes, **method.settings}
+            "max_train_seconds": preset.train_budget_s, **sizes, **method.settings}
 
 
 def tuned_sizes(method: Method, preset: Preset, episodes, out: Path, seed: int, progress: bool) -> dict:
@@ -188,12 +214,13 @@ def tuned_sizes(method: Method, preset: Preset, episodes, out: Path, seed: int, 
     return best
 
 
-def selected_checkpoints(history: list[dict], epochs: int, every: int, count: int) -> list[int]:
+def selected_checkpoints(history: list[dict], every: int, count: int) -> list[int]:
     """The paper's selection (§IV): E_med from the validation-loss curve (here: the checkpoint with the lowest
     validation loss that leaves room for the window), then E_med, E_med ± Δ, E_med ± 2Δ. The paper's Δ = 1000 of
     tens of thousands of epochs becomes a tenth of the run, a whole number of checkpoint intervals."""
     ckpts = [h["epoch"] for h in history if h["val_loss"] != "" and h["epoch"] % every == 0]
     loss = {h["epoch"]: float(h["val_loss"]) for h in history if h["val_loss"] != ""}
+    epochs = max(ckpts)  # the run's length, also when a time budget ended it early
     if count == 1:
         return [min(ckpts, key=loss.get)]
     delta = max(every, round(epochs / 10 / every) * every)
@@ -202,11 +229,11 @@ def selected_checkpoints(history: list[dict], epochs: int, every: int, count: in
     return [c for c in (e_med + k * delta for k in (-2, -1, 0, 1, 2)) if c in loss]
 
 
-def _history(run: Path) -> list[dict]:
+def _history(run: Path, layer: str = "lower") -> list[dict]:
     import torch
 
-    layer = run / "lower" if (run / "lower").exists() else run
-    return torch.load(layer / "last.pt", weights_only=False)["history"]
+    layer_dir = run / layer if (run / "lower").exists() else run
+    return torch.load(layer_dir / "last.pt", weights_only=False)["history"]
 
 
 def _train_seconds(run: Path) -> float:
@@ -214,11 +241,27 @@ def _train_seconds(run: Path) -> float:
     return float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers))
 
 
+def _epochs(run: Path) -> dict:
+    """Per layer: epochs trained, planned, and whether the time budget ended the training."""
+    layers = {"upper": run / "upper", "lower": run / "lower"} if (run / "lower").exists() else {"model": run}
+    out = {}
+    for name, d in layers.items():
+        m = json.loads((d / "metrics.json").read_text())
+        out[name] = {"trained": m.get("epochs_trained", m["epochs"]), "planned": m["epochs"],
+                     "budget_stopped": m.get("budget_stopped", False)}
+    return out
+
+
 def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
     layers = {run / "upper": settings["upper_epochs"], run / "lower": settings["epochs"]} if hierarchy else \
         {run: settings["epochs"]}
-    return all((d / "metrics.json").exists() and json.loads((d / "metrics.json").read_text())["epochs"] == epochs
-               for d, epochs in layers.items())
+    def done(d: Path, epochs: int) -> bool:
+        if not (d / "metrics.json").exists():
+            return False
+        metrics = json.loads((d / "metrics.json").read_text())
+        return metrics["epochs"] == epochs or metrics.get("budget_stopped", False)
+
+    return all(done(d, epochs) for d, epochs in layers.items())
 
 
 def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, progress: bool) -> dict:
@@ -236,8 +279,9 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
 
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
-                   tune: bool = False) -> dict:
-    """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one)."""
+                   tune: bool = False, only: list[str] | None = None, recipes: list[str] = ("paper",)) -> dict:
+    """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
+    methods by key; `recipes` runs each method under each of RECIPES (the ablation of issue 6)."""
     if name not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
     if isinstance(preset_name, Preset):
@@ -247,8 +291,19 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     else:
         raise ExperimentError(f"unknown preset {preset_name!r}: expected one of {', '.join(PRESETS)}")
     experiment = EXPERIMENTS[name]
+    methods = experiment.methods(preset.methods)
+    if only:
+        unknown = sorted(set(only) - {m.key for m in methods})
+        if unknown:
+            raise ExperimentError(f"--methods {unknown[0]!r} is not a method of {name} --preset {preset_name}: "
+                                  f"expected some of {', '.join(m.key for m in methods)}")
+        methods = [m for m in methods if m.key in only]
+    bad = [r for r in recipes if r not in RECIPES]
+    if bad:
+        raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)}")
     out = Path(out)
     request = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name, "tune": tune,
+               "methods": sorted(only or []), "recipes": list(recipes),
                "lower_from": None if lower_from is None else str(lower_from), "preset_settings": asdict(preset)}
     if (out / "experiment.json").exists():
         old = json.loads((out / "experiment.json").read_text())
@@ -265,67 +320,84 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     trained, held_out = TRAINED[experiment.kind], HELD_OUT[experiment.kind]
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
-    methods = experiment.methods(preset.methods)
+    jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r in recipes for m in methods]
     started = time.perf_counter()
 
-    stages = ["collect"] + [f"{'tune and ' if tune else ''}train {m.key}" for m in methods] + [f"eval {m.key}" for m in methods] + ["report"]
+    stages = ["collect"] + [f"{'tune and ' if tune else ''}train {k}" for *_, k in jobs] + \
+        [f"eval {k}" for *_, k in jobs] + ["report"]
     bar = tqdm(stages, desc=name, unit="stage", disable=not progress, position=0)
     steps = iter(bar)
 
     def stage() -> None:
-        label = next(steps)
-        bar.set_postfix_str(label)
+        bar.set_postfix_str(next(steps))
 
     stage()  # collect
-    data = out / "data"
-    tasks = experiment.tasks(preset.repetitions, trained)
-    expected = len(tasks) * preset.episodes_per_condition
-    if lower_from is None and not ((data / "meta" / "info.json").exists() and
-                                   json.loads((data / "meta" / "info.json").read_text())["total_episodes"] == expected):
-        collect(tasks, preset.episodes_per_condition, seed, gains, data, force=True, progress=progress)
-    episodes = load_dataset(data) if lower_from is None else None
+    datasets: dict[str, list] = {}
+
+    def demonstrations(recipe: Recipe) -> tuple[Path, list | None]:
+        folder = "data" if (recipe.dart_force_n, recipe.data_scale) == (0.0, 1) else \
+            f"data-dart{recipe.dart_force_n:g}-x{recipe.data_scale}"
+        if lower_from is not None:
+            return out / folder, None
+        if folder not in datasets:
+            data, per_condition = out / folder, preset.episodes_per_condition * recipe.data_scale
+            tasks = experiment.tasks(preset.repetitions, trained)
+            info = data / "meta" / "info.json"
+            if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
+                collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
+                        dart_force_n=recipe.dart_force_n)
+            datasets[folder] = load_dataset(data)
+        return out / folder, datasets[folder]
 
     results: dict = {}
-    for m in methods:
+    for recipe_name, m, key_ in jobs:
         stage()
-        run = out / "runs" / m.key
-        settings = method_settings(m, experiment, preset)
+        recipe = RECIPES[recipe_name]
+        data, episodes = demonstrations(recipe)
+        run = out / "runs" / key_
+        settings = method_settings(m, experiment, preset) | recipe.train
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
         else:
             if tune:
-                settings |= tuned_sizes(m, preset, episodes, out / "tune" / m.key, seed, progress)
+                settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
             if not _trained(run, settings, m.model in ("prop1", "prop2")):
                 train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress)
-        results[m.key] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings}
+        results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
+                         "recipe": recipe_name, "data": str(data), "epochs": _epochs(run)}
 
     trajectories = None
     if name == "write-xyz":
         trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
-    for m in methods:
+    for recipe_name, m, key_ in jobs:
         stage()
-        run = Path(results[m.key]["run_dir"])
-        ckpts = selected_checkpoints(_history(run), preset.epochs, preset.checkpoint_every, preset.selection)
-        eval_dir = out / "eval" / m.key
+        interpolate = RECIPES[recipe_name].interpolate
+        run = Path(results[key_]["run_dir"])
+        ckpts = selected_checkpoints(_history(run), preset.checkpoint_every, preset.selection)
+        upper = None  # the upper layer at its lowest validation loss: it overfits first, being 20x shorter
+        if (run / "upper" / "last.pt").exists() and trajectories is None:
+            upper = selected_checkpoints(_history(run, "upper"), preset.checkpoint_every, 1)[0]
+        eval_dir = out / "eval" / key_
         if trajectories is None:
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                    progress=progress)
+                                                    interpolate, progress=progress, upper_checkpoint=upper)
             per_condition = info["per_condition"]
         else:  # one direct-teaching trajectory per height drives the lower layer
             per_condition = {}
             for cond in conditions:
                 trajectory, duration_s = trajectories[cond[key]]
                 sub = eval_dir / f"{cond[key]:g}"
-                info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts,
-                                                   drive_lower_with=trajectory, progress=progress,
+                info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
+                                                   trajectory, progress,
                                                    task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
                 per_condition.update(info["per_condition"])
-        results[m.key].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
-                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
-                               "eval_dir": str(eval_dir)})
+        results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
+                              "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
+                              "upper_checkpoint": upper,
+                              "eval_dir": str(eval_dir)})
         metrics_dir = run / "lower" if (run / "lower").exists() else run
         metrics = json.loads((metrics_dir / "metrics.json").read_text())
-        results[m.key].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})
+        results[key_].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})
 
     stage()  # report
     summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
@@ -335,7 +407,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "preset_settings": asdict(preset), "methods": results,
                "wall_seconds": time.perf_counter() - started,
                "paper": PAPER_RESULTS.get(name, {})}
-    figures(out, summary, episodes)
+    figures(out, summary, datasets.get("data"))
     write_json(out / "results.json", summary)
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text(report_markdown(summary))
@@ -398,9 +470,13 @@ def report_markdown(s: dict) -> str:
         lines.append(f"| {key} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
                      f" | {', '.join(map(str, r['checkpoints']))} |")
     lines += ["", "## Training time", "",
-              "| method | train time (s, this machine) | val loss | hold-last-state val loss |", "|---|---|---|---|"]
+              "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
+              "|---|---|---|---|---|"]
     for key, r in s["methods"].items():
-        lines.append(f"| {key} | {r['train_seconds']:.0f} | {r['val_loss']:.3g} | {r['hold_baseline_val_loss']:.3g} |")
+        epochs = ", ".join(f"{n} {e['trained']}/{e['planned']}" + (" (time budget)" if e["budget_stopped"] else "")
+                           for n, e in r["epochs"].items())
+        lines.append(f"| {key} | {r['train_seconds']:.0f} | {epochs} | {r['val_loss']:.3g} | "
+                     f"{r['hold_baseline_val_loss']:.3g} |")
     paper = s.get("paper") or {}
     if paper:
         lines += ["", "## The paper's numbers (real rig, RTX 2080 SUPER)", ""]

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..tasks import INK_FORCE_N  # noqa: E402
 from ..io import atomic_path  # noqa: E402
+from ..tasks import INK_FORCE_N  # noqa: E402
 
 
 def ink_figure(path: Path, ink_uv: np.ndarray, normal_force_n: np.ndarray, strokes: list[np.ndarray], title: str) -> None:

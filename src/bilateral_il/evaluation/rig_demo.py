@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from ..control import Gains
+from ..io import write_json
 from ..operator import OperatorStyle, Task, demonstrate
 from ..operator.plan import WIPE_DIRECTIONS_DEG, WIPE_HALF_LENGTH_M, writing_letters
 from ..tasks import INK_FORCE_N, judge_letters
-from ..io import write_json
 from .plots import ink_figure
 
 STROKE_PHASE = 4

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..sim.scene import PAPER_CENTER_XY_M
 from . import font
 from .font import path_length
-from ..sim.scene import PAPER_CENTER_XY_M
 from .style import OperatorStyle
 
 # phase codes, logged with every tick as the operator's phase label

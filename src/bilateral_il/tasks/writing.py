@@ -11,8 +11,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .ink import contact_runs
 from ..operator.font import path_length
+from .ink import contact_runs
 from .shape import best_translation, frechet, gate, hausdorff, resample
 
 HAUSDORFF_MAX_MM = 3.5

@@ -95,8 +95,9 @@ def _write_losses(path: Path, history: list[dict]) -> None:
 
 def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig,
                 grid: int = 1, data_source: str = "", force: bool = False, progress: bool = True,
-                stop_after_epoch: int | None = None, report=None) -> dict:
-    """Train (or resume) one layer in layer_dir; returns its metrics."""
+                stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None) -> dict:
+    """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends at the
+    first checkpoint past that much training time (metrics say `budget_stopped`), and stays ended on resume."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
               "n_joints": model_cfg.n_joints, "task": task_info(episodes)}
@@ -139,17 +140,24 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                 report(epoch, val_loss)
             if stop_after_epoch is not None and epoch >= stop_after_epoch:
                 raise _Stop()
+            if over_budget():
+                raise _Budget()
 
-    if start < cfg.epochs:
+    over_budget = lambda: max_train_seconds is not None and sum(h["wall_s"] for h in history) >= max_train_seconds  # noqa: E731
+    if start < cfg.epochs and not over_budget():
         try:
             train(model, train_data, val_data, cfg, start, optimiser, on_epoch, progress)
         except _Stop:
             return {"stopped_after_epoch": history[-1]["epoch"]}
+        except _Budget:
+            pass
     model.eval()
     metrics = {"val_loss": evaluate(model, val_data, cfg.ar), "val_loss_teacher_forced": evaluate(model, val_data, 1),
                "val_loss_free_running": evaluate(model, val_data, FREE_RUNNING),
                "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
-               "epochs": cfg.epochs, "ar": cfg.ar, "train_sequences": len(d.train["inputs"]),
+               "epochs": cfg.epochs, "epochs_trained": history[-1]["epoch"] if history else 0,
+               "budget_stopped": bool(history) and history[-1]["epoch"] < cfg.epochs, "ar": cfg.ar,
+               "train_sequences": len(d.train["inputs"]),
                "val_sequences": len(d.val["inputs"])}
     write_json(layer_dir / "metrics.json", metrics)
     loss_figure(layer_dir / "loss.png", history, hold, str(layer_dir))
@@ -157,6 +165,10 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
 
 
 class _Stop(Exception):
+    pass
+
+
+class _Budget(Exception):
     pass
 
 
@@ -212,7 +224,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, chunk, checkpoint_every,
-    val_fraction, residual, hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
+    val_fraction, residual, max_train_seconds (per layer), hidden, …, upper_hidden); absent ones take their
+    defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
@@ -234,7 +247,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           val_fraction=pick("val_fraction") or 0.2)
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
-                                    force and lower_from is None, progress, stop_after_epoch)
+                                    force and lower_from is None, progress, stop_after_epoch,
+                                    max_train_seconds=pick("max_train_seconds"))
     if "model" not in layers:
         write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from))
     return results
