@@ -22,6 +22,8 @@ def test_train_cost_runs_on_a_tiny_budget(small_write_dataset, capsys):
     prop = out["methods"]["prop1-f2fl"]["layers"]
     assert set(prop) == {"upper", "lower"} and prop["upper"]["ar"] == 5
     for layer in prop.values():
-        assert layer["epochs"] >= 1 and layer["reached"] == (layer["final_val_loss"] <= layer["target_val_loss"])
-    assert "cwrnn-f2fl" in out["prop1_over_baseline"]
+        assert layer["epochs"] >= 1
+        for rule in layer["rules"].values():
+            assert rule["reached"] == (layer["best_val_loss"] <= rule["target_val_loss"])
+    assert "cwrnn-f2fl" in out["prop1_over_baseline"]["1"]
     assert main(["bench", "--train-cost", str(small_write_dataset), "--methods", "gru"]) == 2

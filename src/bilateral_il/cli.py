@@ -262,8 +262,8 @@ def cmd_dataset(args) -> int:
 
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
-TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "chunk", "checkpoint_every", "val_fraction",
-                 "residual", "upper_hidden", *TRAIN_SIZE_FLAGS)
+TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
+                 "checkpoint_every", "val_fraction", "residual", "upper_hidden", "io_to_io", *TRAIN_SIZE_FLAGS)
 
 
 def cmd_train(args) -> int:
@@ -419,7 +419,9 @@ def cmd_experiment(args) -> int:
     try:
         summary = run_experiment(args.experiment, args.preset, Path(args.out), args.seed, args.force, not args.quiet,
                                  args.gains, args.lower_from and Path(args.lower_from), args.tune,
-                                 args.methods.split(",") if args.methods else None, args.recipes.split(","))
+                                 args.methods.split(",") if args.methods else None,
+                                 args.recipes.split(",") if args.recipes else None,
+                                 args.trials)
     except (ExperimentError, RunError, PolicyError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
@@ -575,6 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "layer far longer: 40000 against 2400 epochs in experiment 2)")
     tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 3e-3)")
     tr.add_argument("--batch-size", type=_positive_int, default=None, help="sequences per batch (default 16)")
+    tr.add_argument("--upper-batch-size", type=_positive_int, default=None,
+                    help="sequences per batch of the upper layer when both train (default --batch-size)")
     tr.add_argument("--chunk", type=_positive_int, default=None, help="truncated-BPTT chunk in model steps")
     tr.add_argument("--checkpoint-every", type=_positive_int, default=None, help="epochs (default 10)")
     tr.add_argument("--val-fraction", type=float, default=None, help="validation episodes share (default 0.2)")
@@ -585,6 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "tau_fast": "MTRNN fast time constant", "tau_slow": "MTRNN slow time constant",
                               "modules": "CW-RNN modules"}[flag])
     tr.add_argument("--upper-hidden", type=int, default=None, help="node size of the upper layer")
+    tr.add_argument("--io-to-io", action="store_true", default=None,
+                    help="MTRNN: connect the I/O units to themselves (the paper's table has I/O <- Fast only, so "
+                         "the prediction at t sees the input only up to t-1)")
     tr.add_argument("--residual", action="store_true", default=None,
                     help="deviation from the paper (option): predict each target as the follower's present value "
                          "plus a learned change, with one normalisation range shared by leader and follower")
@@ -699,9 +706,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--tune", action="store_true", help="search each method's sizes with Optuna before training")
     ex.add_argument("--lower-from", help="write-xyz: reuse this write-abc Proposed II run instead of training one")
     ex.add_argument("--methods", help="only these methods, by key (e.g. prop1-f2fl,lstm-f2fl-ar20)")
-    ex.add_argument("--recipes", default="paper",
-                    help="run each method under each of these recipes (the ablation): paper (the default), residual, "
-                         "dart, more-data, hold, lower-ar5; results are keyed <method>+<recipe>")
+    ex.add_argument("--trials", type=_positive_int, default=None,
+                    help="perturbed trials per condition and checkpoint (default the preset's: quick 3, standard 10)")
+    ex.add_argument("--recipes", default=None,
+                    help="run each method under each of these recipes (the ablation; default: every method under "
+                         "paper, and the hierarchies also under residual, the best found so far): paper, residual, "
+                         "dart, more-data, hold, lower-ar5, or combinations such as more-data+residual; results are "
+                         "keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

@@ -33,12 +33,14 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     out = tmp_path / "exp"
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
-    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl"}
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl",
+                                       "prop1-f2fl+residual"}  # the hierarchy also under the best recipe found
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
         assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
         assert m["train_seconds"] > 0 and (out / "runs" / key / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / key)
+    assert results["methods"]["prop1-f2fl+residual"]["settings"]["residual"] is True
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report
@@ -67,3 +69,11 @@ def test_unknown_methods_and_recipes_are_refused_before_any_work(tmp_path, capsy
     assert main(["experiment", "wipe", "--recipes", "paper,magic", "--out", str(tmp_path / "b")]) == 2
     assert "--recipes 'magic'" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_recipes_combine():
+    from bilateral_il.evaluation.experiment import recipe
+
+    both = recipe("more-data+residual+hold")
+    assert both.data_scale == 4 and both.train == {"residual": True} and not both.interpolate
+    assert recipe("paper") == recipe("paper+paper")

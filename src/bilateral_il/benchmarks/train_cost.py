@@ -1,8 +1,9 @@
 """Training cost to one stopping rule (paper §IV-B, Table "training time", experiment 2): Proposed I (upper and lower
 layer) against MTRNN (F2L) and CW-RNN (F2FL, AR 20), at the sizes the paper's Optuna found (spec-models §6).
 
-Stopping rule, the same for every layer: the validation loss at the layer's own autoregressive number falls below
-RULE_FACTOR × the validation loss of repeating the last state. Validation is computed after every epoch; the time
+Stopping rules, the same for every layer: the validation loss at the layer's own autoregressive number falls below
+f × the validation loss of repeating the last state, for each f in RULE_FACTORS (1: the model has learned
+something; 0.5: it predicts twice as well as holding still). Training runs until the strictest rule is met. Validation is computed after every epoch; the time
 counted is training time only (the epochs' wall time without their validation passes). A layer that has not met the rule when its budget runs out
 is extrapolated: log(validation loss) against training time, fitted by least squares over the second half of its
 epochs, solved for the rule's loss; with no downward trend the time is reported as not reachable (None).
@@ -12,12 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from ..models import BilateralModel
 from ..training.runs import layer_configs, layer_data
 from ..training.trainer import TrainConfig, train
 
-RULE_FACTOR = 1.0
+RULE_FACTORS = (1.0, 0.5)
 COST_METHODS = {  # name: (model, scheme, sizes, upper sizes, {layer: AR}) at experiment 2's sizes and ARs
     "prop1-f2fl": ("prop1", "f2fl", {"hidden": 100}, {"hidden": 120}, {"upper": 5, "lower": 1}),
     "mtrnn-f2l": ("mtrnn", "f2l", {"fast": 550, "slow": 250, "tau_fast": 10.0, "tau_slow": 150.0}, {}, {"model": 1}),
@@ -46,28 +48,37 @@ def time_to_rule(episodes, model: str, scheme: str, sizes: dict, upper_sizes: di
     model_cfg, grid = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes)[layer]
     cfg = TrainConfig(epochs=10**6, ar=ar, batch_size=batch_size, checkpoint_every=1, seed=seed)
     data = layer_data(episodes, model_cfg, cfg, grid)
-    target = RULE_FACTOR * data.hold
+    target = min(RULE_FACTORS) * data.hold
     torch.manual_seed(seed)
     net = BilateralModel(model_cfg)
     times, losses = [], []
+    bar = tqdm(total=round(budget_s), desc=f"{model} {layer}", unit="s", disable=not progress)
 
     def on_epoch(epoch, train_loss, val_loss, wall, _opt):
         times.append((times[-1] if times else 0.0) + wall)
         losses.append(val_loss)
+        bar.update(min(round(times[-1]), round(budget_s)) - bar.n)
+        bar.set_postfix(epoch=epoch, val=f"{val_loss:.2e}", target=f"{target:.2e}")
         if val_loss <= target or times[-1] >= budget_s:
             raise _Done()
 
     try:
-        train(net, data.train, data.val, cfg, 0, None, on_epoch, progress)
+        train(net, data.train, data.val, cfg, 0, None, on_epoch, progress=False)
     except _Done:
         pass
-    reached = bool(losses) and losses[-1] <= target
+    finally:
+        bar.close()
+    rules = {}
+    for f in RULE_FACTORS:
+        hit = next((i for i, v in enumerate(losses) if v <= f * data.hold), None)
+        rules[f"{f:g}"] = {"target_val_loss": f * data.hold, "reached": hit is not None,
+                           "epochs": None if hit is None else hit + 1,
+                           "time_s": times[hit] if hit is not None else
+                           extrapolate(np.array(times), np.array(losses), f * data.hold)}
     return {"layer": layer, "ar": ar, "epochs": len(times), "train_s": times[-1] if times else 0.0,
             "s_per_epoch": float(np.mean(np.diff([0.0] + times))) if times else None,
-            "hold_val_loss": data.hold, "target_val_loss": target, "final_val_loss": losses[-1] if losses else None,
-            "best_val_loss": min(losses) if losses else None, "reached": reached,
-            "time_to_rule_s": times[-1] if reached else extrapolate(np.array(times), np.array(losses), target),
-            "extrapolated": not reached}
+            "hold_val_loss": data.hold, "final_val_loss": losses[-1] if losses else None,
+            "best_val_loss": min(losses) if losses else None, "rules": rules, "val_curve": [times, losses]}
 
 
 def training_cost(episodes, budget_s: float = 3600.0, seed: int = 0, methods=tuple(COST_METHODS),
@@ -79,11 +90,17 @@ def training_cost(episodes, budget_s: float = 3600.0, seed: int = 0, methods=tup
         model, scheme, sizes, upper_sizes, ars = COST_METHODS[name]
         layers = {layer: time_to_rule(episodes, model, scheme, sizes, upper_sizes, layer, ar, budget_s, seed,
                                       progress=progress) for layer, ar in ars.items()}
-        times = [r["time_to_rule_s"] for r in layers.values()]
-        out[name] = {"layers": layers, "time_to_rule_s": None if None in times else float(sum(times))}
-    prop = out.get("prop1-f2fl", {}).get("time_to_rule_s")
-    ratios = {name: (None if prop is None or r["time_to_rule_s"] is None else prop / r["time_to_rule_s"])
-              for name, r in out.items() if name != "prop1-f2fl"}
-    return {"rule": f"validation loss at the layer's AR <= {RULE_FACTOR:g} x hold-last-state loss",
+        totals = {}
+        for f in (f"{f:g}" for f in RULE_FACTORS):
+            times = [r["rules"][f]["time_s"] for r in layers.values()]
+            totals[f] = None if None in times else float(sum(times))
+        out[name] = {"layers": layers, "time_to_rule_s": totals}
+    ratios = {}
+    for f in (f"{f:g}" for f in RULE_FACTORS):
+        prop = out.get("prop1-f2fl", {}).get("time_to_rule_s", {}).get(f)
+        ratios[f] = {name: (None if prop is None or r["time_to_rule_s"][f] is None else prop / r["time_to_rule_s"][f])
+                     for name, r in out.items() if name != "prop1-f2fl"}
+    return {"rules": "validation loss at the layer's AR <= f x hold-last-state loss, f in "
+                     + ", ".join(f"{f:g}" for f in RULE_FACTORS),
             "budget_s_per_layer": budget_s, "threads": torch.get_num_threads(), "methods": out,
             "prop1_over_baseline": ratios}

@@ -16,7 +16,7 @@ import json
 import platform
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -28,7 +28,7 @@ from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
 from ..training.runs import train_run
-from .evaluate import evaluate
+from .evaluate import condition_key, evaluate
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
 HELD_OUT = {"write": (60.0, 35.0), "wipe": (5.0, 15.0)}
@@ -63,7 +63,7 @@ class Preset:
     selection: int
     """Checkpoints tested: 1 (E_med) or 5 (E_med, E_med ± Δ, E_med ± 2Δ, the paper's)."""
     size_scale: float
-    """Node sizes relative to the paper's Optuna results (spec-models §6)."""
+    """Node sizes of the flat baselines relative to the paper's Optuna results (spec-models §6)."""
     methods: str
     """"core": Proposed I, LSTM at AR 1 and 20, CW-RNN; "all": every method of the paper's table."""
     tune_trials: int = 8
@@ -73,7 +73,7 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset(episodes_per_condition=2, repetitions=2, epochs=60, upper_epochs=600, checkpoint_every=20,
+    "quick": Preset(episodes_per_condition=4, repetitions=2, epochs=30, upper_epochs=400, checkpoint_every=10,
                     trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4),
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="all"),
@@ -130,20 +130,22 @@ class Experiment:
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
-        prop = lambda m, s: Method(m, s, {"ar": low, "upper_ar": up})  # noqa: E731
+        # The upper layer sees 20x fewer steps per sequence: larger batches keep its epochs cheap.
+        prop = lambda m, s: Method(m, s, {"ar": low, "upper_ar": up, "upper_batch_size": 64})  # noqa: E731
+        ar20 = {"ar": 20, "batch_size": 64}  # AR 20 steps one by one: larger batches amortise that
         if self.name == "write-xyz":  # the reused lower layer of write-abc's Proposed II, nothing trained on XYZ
             return [prop("prop2", "f2fl")]
-        core = [prop("prop1", "f2fl"), Method("lstm", "f2fl", {"ar": 1}, "-ar1"), Method("lstm", "f2fl", {"ar": 20}, "-ar20"),
-                Method("cwrnn", "f2fl", {"ar": 20})]
+        core = [prop("prop1", "f2fl"), Method("lstm", "f2fl", {"ar": 1}, "-ar1"), Method("lstm", "f2fl", ar20, "-ar20"),
+                Method("cwrnn", "f2fl", ar20)]
         if which == "core":
             return core
-        baselines = [Method("fsrnn", "f2fl", {"ar": 20}), Method("mtrnn", "f2l", {"ar": 1}),
+        baselines = [Method("fsrnn", "f2fl", ar20), Method("mtrnn", "f2l", {"ar": 1}),
                      Method("mtrnn", "fl2fl", {"ar": 1})]  # MTRNN FL2FL at 1: at 20 it did not finish in 24 h
         hierarchies = [prop("prop1", "fl2fl"), prop("prop2", "f2fl"), prop("prop2", "fl2fl")]
         if self.name == "write-b":  # the autoregressive-number study of experiment 1
-            return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": n}, f"-ar{n}") for n in (1, 5, 20)] + \
-                core[3:] + baselines
-        return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": 20}), core[3]] + baselines
+            return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": n, "batch_size": 16 if n == 1 else 64},
+                                                    f"-ar{n}") for n in (1, 5, 20)] + core[3:] + baselines
+        return core[:1] + hierarchies + [Method("lstm", "f2fl", ar20), core[3]] + baselines
 
     def tasks(self, repetitions: int | None, conditions) -> list[Task]:
         text = "ABC" if self.name == "write-xyz" else self.text
@@ -186,12 +188,32 @@ RECIPES = {
 }
 
 
+FOUND_RECIPE = "residual"
+"""Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
+hierarchies when --recipes is not given."""
+
+
+def recipe(name: str) -> Recipe:
+    """A recipe by name; `a+b` combines recipes a and b."""
+    parts = name.split("+")
+    bad = [p for p in parts if p not in RECIPES]
+    if bad:
+        raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)} (combined with +)")
+    out = Recipe()
+    for r in (RECIPES[p] for p in parts):
+        out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale, out.train | r.train,
+                     out.interpolate and r.interpolate)
+    return out
+
+
 class ExperimentError(ValueError):
     """An experiment folder that cannot be used as asked; the message says why."""
 
 
 def method_settings(method: Method, experiment: Experiment, preset: Preset) -> dict:
-    sizes = {k: (max(4, int(round(v * preset.size_scale))) if k in ("hidden", "upper_hidden", "fast", "slow") else v)
+    """The paper's sizes; a preset's size_scale shrinks the flat baselines (the hierarchies' layers are small)."""
+    scale = 1.0 if method.model in ("prop1", "prop2") else preset.size_scale
+    sizes = {k: (max(4, int(round(v * scale))) if k in ("hidden", "upper_hidden", "fast", "slow") else v)
              for k, v in PAPER_SIZES[experiment.sizes][method.model].items()}
     if "modules" in sizes:  # CW-RNN modules split the hidden units evenly
         sizes["hidden"] = max(1, round(sizes["hidden"] / sizes["modules"])) * sizes["modules"]
@@ -229,11 +251,11 @@ def selected_checkpoints(history: list[dict], every: int, count: int) -> list[in
     return [c for c in (e_med + k * delta for k in (-2, -1, 0, 1, 2)) if c in loss]
 
 
-def _history(run: Path, layer: str = "lower") -> list[dict]:
+def _history(run: Path) -> list[dict]:
     import torch
 
-    layer_dir = run / layer if (run / "lower").exists() else run
-    return torch.load(layer_dir / "last.pt", weights_only=False)["history"]
+    layer = run / "lower" if (run / "lower").exists() else run
+    return torch.load(layer / "last.pt", weights_only=False)["history"]
 
 
 def _train_seconds(run: Path) -> float:
@@ -279,9 +301,11 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
 
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
-                   tune: bool = False, only: list[str] | None = None, recipes: list[str] = ("paper",)) -> dict:
+                   tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
+                   trials: int | None = None) -> dict:
     """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
-    methods by key; `recipes` runs each method under each of RECIPES (the ablation of issue 6)."""
+    methods by key; `recipes` runs each method under each of these recipes (the ablation of issue 6); None runs
+    every method under the paper's recipe and the hierarchies also under FOUND_RECIPE."""
     if name not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
     if isinstance(preset_name, Preset):
@@ -291,6 +315,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     else:
         raise ExperimentError(f"unknown preset {preset_name!r}: expected one of {', '.join(PRESETS)}")
     experiment = EXPERIMENTS[name]
+    if trials is not None:
+        preset = replace(preset, trials=trials)
     methods = experiment.methods(preset.methods)
     if only:
         unknown = sorted(set(only) - {m.key for m in methods})
@@ -298,12 +324,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             raise ExperimentError(f"--methods {unknown[0]!r} is not a method of {name} --preset {preset_name}: "
                                   f"expected some of {', '.join(m.key for m in methods)}")
         methods = [m for m in methods if m.key in only]
-    bad = [r for r in recipes if r not in RECIPES]
-    if bad:
-        raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)}")
+    for r in recipes or ():
+        recipe(r)
     out = Path(out)
     request = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name, "tune": tune,
-               "methods": sorted(only or []), "recipes": list(recipes),
+               "methods": sorted(only or []), "recipes": None if recipes is None else list(recipes),
                "lower_from": None if lower_from is None else str(lower_from), "preset_settings": asdict(preset)}
     if (out / "experiment.json").exists():
         old = json.loads((out / "experiment.json").read_text())
@@ -320,8 +345,13 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     trained, held_out = TRAINED[experiment.kind], HELD_OUT[experiment.kind]
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
-    jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r in recipes for m in methods]
-    started = time.perf_counter()
+    pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
+        [("paper", m) for m in methods] + [(FOUND_RECIPE, m) for m in methods if m.model in ("prop1", "prop2")]
+    jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
+    # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
+    timings_path = out / "timings.json"
+    timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    current = {"label": None, "t0": time.perf_counter()}
 
     stages = ["collect"] + [f"{'tune and ' if tune else ''}train {k}" for *_, k in jobs] + \
         [f"eval {k}" for *_, k in jobs] + ["report"]
@@ -329,33 +359,39 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     steps = iter(bar)
 
     def stage() -> None:
-        bar.set_postfix_str(next(steps))
+        now = time.perf_counter()
+        if current["label"] is not None:
+            timings[current["label"]] = timings.get(current["label"], 0.0) + now - current["t0"]
+            write_json(timings_path, timings)
+        current.update(label=next(steps), t0=now)
+        bar.set_postfix_str(current["label"])
 
     stage()  # collect
     datasets: dict[str, list] = {}
 
-    def demonstrations(recipe: Recipe) -> tuple[Path, list | None]:
-        folder = "data" if (recipe.dart_force_n, recipe.data_scale) == (0.0, 1) else \
-            f"data-dart{recipe.dart_force_n:g}-x{recipe.data_scale}"
+    def demonstrations(r: Recipe) -> tuple[Path, list | None]:
+        folder = "data" if (r.dart_force_n, r.data_scale) == (0.0, 1) else f"data-dart{r.dart_force_n:g}-x{r.data_scale}"
         if lower_from is not None:
             return out / folder, None
         if folder not in datasets:
-            data, per_condition = out / folder, preset.episodes_per_condition * recipe.data_scale
+            data, per_condition = out / folder, preset.episodes_per_condition * r.data_scale
             tasks = experiment.tasks(preset.repetitions, trained)
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
-                        dart_force_n=recipe.dart_force_n)
+                        dart_force_n=r.dart_force_n)
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 
     results: dict = {}
     for recipe_name, m, key_ in jobs:
         stage()
-        recipe = RECIPES[recipe_name]
-        data, episodes = demonstrations(recipe)
-        run = out / "runs" / key_
-        settings = method_settings(m, experiment, preset) | recipe.train
+        chosen = recipe(recipe_name)
+        data, episodes = demonstrations(chosen)
+        # Recipes that change only the run time share the run of the same data and training.
+        trained_as = [r for r in recipe_name.split("+") if r != "hold"] or ["paper"]
+        run = out / "runs" / (m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
+        settings = method_settings(m, experiment, preset) | chosen.train
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
         else:
@@ -371,12 +407,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
     for recipe_name, m, key_ in jobs:
         stage()
-        interpolate = RECIPES[recipe_name].interpolate
+        interpolate = recipe(recipe_name).interpolate
         run = Path(results[key_]["run_dir"])
         ckpts = selected_checkpoints(_history(run), preset.checkpoint_every, preset.selection)
-        upper = None  # the upper layer at its lowest validation loss: it overfits first, being 20x shorter
-        if (run / "upper" / "last.pt").exists() and trajectories is None:
-            upper = selected_checkpoints(_history(run, "upper"), preset.checkpoint_every, 1)[0]
+        # A hierarchy's upper layer runs at its last epoch: its validation loss at AR 5 is no guide to the closed
+        # loop, where it reads the measured state every 20 steps (its best-validation epoch wrote worse B's here).
+        upper = None
         eval_dir = out / "eval" / key_
         if trajectories is None:
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
@@ -392,6 +428,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                                                    task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
                 per_condition.update(info["per_condition"])
         results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
+                              "letter_success_rate": _letter_rates(eval_dir),
                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
                               "upper_checkpoint": upper,
                               "eval_dir": str(eval_dir)})
@@ -405,7 +442,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
-               "wall_seconds": time.perf_counter() - started,
+               "wall_seconds": sum(timings.values()), "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
     figures(out, summary, datasets.get("data"))
     write_json(out / "results.json", summary)
@@ -419,6 +456,20 @@ def _cpus() -> int:
     import os
 
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _letter_rates(eval_dir: Path) -> dict:
+    """Per condition: the share of letters (or wiping directions) the judge passed, over all trials: a finer
+    measure of progress than whole-trial success."""
+    counts: dict[str, list[int]] = {}
+    for path in sorted(Path(eval_dir).rglob("eval_info.json")):
+        for e in json.loads(path.read_text())["per_episode"]:
+            ok, total = e["judge"].get("letters_ok"), e["judge"].get("letters_total")
+            if total:
+                c = counts.setdefault(condition_key(e["condition"]), [0, 0])
+                c[0] += ok
+                c[1] += total
+    return {k: ok / total for k, (ok, total) in counts.items()}
 
 
 def _evaluated(eval_dir: Path) -> dict | None:
@@ -444,9 +495,13 @@ def figures(out: Path, summary: dict, episodes) -> None:
         first = next(iter(summary["methods"].values()))
         cond = summary["conditions"]["trained"][0]
         trial = sorted((Path(first["eval_dir"]) / "episodes").glob(f"{cond}-trial00*.parquet"))
-        same = [i for i, e in enumerate(episodes) if f"{next(iter(e.meta['condition'].values())):g}" == cond]
+        same = [i for i, e in enumerate(episodes) if condition_key(e.meta["condition"]) == cond]
         if trial and same:
             pe_figure_for_trial(episodes, same[0], trial[0], ["j1.pos", "j1.vel", "j1.torque"], fig / "pe-divergence.png")
+
+
+def _stage_minutes(s: dict, kind: str) -> str:
+    return f"{sum(v for k, v in s['stage_seconds'].items() if kind in k.split(' ')[0:3]) / 60:.1f}"
 
 
 def _pct(x: float | None) -> str:
@@ -459,8 +514,9 @@ def report_markdown(s: dict) -> str:
     unit = "mm" if s["conditions"]["key"] == "paper_height_mm" else "deg"
     lines = [f"# {s['experiment']} ({s['preset']} preset)", "",
              f"`bil experiment {s['experiment']} --preset {s['preset']} --seed {s['seed']}` on {s['date']}, "
-             f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min wall time in the invocation that finished it (stages "
-             "done by an earlier, interrupted one are not counted).", "",
+             f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min of wall time in all (collect "
+             f"{_stage_minutes(s, 'collect')}, training {_stage_minutes(s, 'train')}, evaluation "
+             f"{_stage_minutes(s, 'eval')} min).", "",
              "## Success rate per condition", "",
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({s['preset_settings']['trials']} "
              f"perturbed trials per condition × {s['preset_settings']['selection']} selected checkpoint(s)).", "",
@@ -469,6 +525,12 @@ def report_markdown(s: dict) -> str:
     for key, r in s["methods"].items():
         lines.append(f"| {key} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
                      f" | {', '.join(map(str, r['checkpoints']))} |")
+    if any(r.get("letter_success_rate") for r in s["methods"].values()):
+        lines += ["", "Share of letters the judge passed (each judged on its own), per condition:", "",
+                  "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+        for key, r in s["methods"].items():
+            lines.append(f"| {key} | " + " | ".join(_pct(r.get("letter_success_rate", {}).get(c)) for c in cols) + " |")
     lines += ["", "## Training time", "",
               "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
               "|---|---|---|---|---|"]

@@ -26,7 +26,7 @@ FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
 FREE_RUNNING = 10**9  # an autoregressive number no sequence reaches: ground truth at t = 0 only
 HIERARCHIES = ("prop1", "prop2")
 DEFAULT_SIZES = {"lstm": {"hidden": 100, "layers": 1}, "mtrnn": {"fast": 100, "slow": 20, "tau_fast": 10.0,
-                                                                   "tau_slow": 150.0},
+                                                                   "tau_slow": 150.0, "io_to_io": False},
                  "cwrnn": {"hidden": 120, "modules": 4}, "fsrnn": {"hidden": 100, "slow_period": 20}}
 
 
@@ -215,7 +215,7 @@ def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_siz
     return {"upper": (upper, grid), "lower": (lower, 1)}
 
 
-SIZE_KEYS = ("hidden", "layers", "fast", "slow", "tau_fast", "tau_slow", "modules")
+SIZE_KEYS = ("hidden", "layers", "fast", "slow", "tau_fast", "tau_slow", "modules", "io_to_io")
 
 
 def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, settings: dict, seed: int = 0,
@@ -223,7 +223,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
               lower_from: Path | None = None, stop_after_epoch: int | None = None) -> dict:
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
-    sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, chunk, checkpoint_every,
+    sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
+    checkpoint_every,
     val_fraction, residual, max_train_seconds (per layer), hidden, …, upper_hidden); absent ones take their
     defaults. Returns each trained layer's metrics."""
     run = Path(run)
@@ -242,7 +243,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
         epochs = pick("epochs") or 100
         cfg = TrainConfig(epochs=(pick("upper_epochs") or epochs) if name == "upper" else epochs,
                           ar=(pick("upper_ar") or ar) if name == "upper" else ar,
-                          lr=pick("lr") or 3e-3, batch_size=pick("batch_size") or 16, chunk=pick("chunk"),
+                          lr=pick("lr") or 3e-3, chunk=pick("chunk"),
+                          batch_size=((pick("upper_batch_size") or pick("batch_size")) if name == "upper"
+                                      else pick("batch_size")) or 16,
                           checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
                           val_fraction=pick("val_fraction") or 0.2)
         layer_dir = run if name == "model" else run / name
