@@ -7,7 +7,7 @@ from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import EXPERIMENTS, PRESETS, Preset, run_experiment, selected_checkpoints
 
 TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
-              selection=1, size_scale=0.05, methods="core")
+              selection=1, size_scale=0.05, methods="core", tune_trials=2)
 
 
 def test_selection_is_e_med_and_its_window():
@@ -77,3 +77,13 @@ def test_recipes_combine():
     both = recipe("more-data+residual+hold")
     assert both.data_scale == 4 and both.train == {"residual": True} and not both.interpolate
     assert recipe("paper") == recipe("paper+paper")
+
+
+def test_tune_then_train_one_method(tmp_path):
+    out = tmp_path / "tuned"
+    results = run_experiment("write-b", TINY, out, seed=1, progress=False, tune=True, only=["lstm-f2fl-ar1"],
+                             recipes=["paper"])
+    (m,) = results["methods"].values()
+    study = json.loads((out / "runs" / "lstm-f2fl-ar1" / "config.json").read_text())["model"]["core_kwargs"]
+    assert (out / "tune" / "lstm-f2fl-ar1" / "study.db").exists()
+    assert study["hidden"] == m["settings"]["hidden"] and m["settings"]["hidden"] != 10  # Optuna's, not the preset's

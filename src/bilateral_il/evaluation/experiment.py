@@ -383,6 +383,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 
+    for recipe_name, _, _ in jobs:  # every dataset now, so that the collect stage's time is the collecting
+        demonstrations(recipe(recipe_name))
+
     results: dict = {}
     for recipe_name, m, key_ in jobs:
         stage()
