@@ -72,7 +72,7 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
         in_contact += b - a
     span_ticks = sum(b - a for a, b in spans)
     contact = in_contact / span_ticks if span_ticks else 0.0
-    reasons = [f"direction {i + 1}: {100 * c:.0f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
+    reasons = [f"direction {i + 1}: {100 * c:.1f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
                for i, c in enumerate(directions) if c < COVERAGE_MIN]
     if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
         reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
