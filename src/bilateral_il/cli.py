@@ -263,7 +263,8 @@ def cmd_dataset(args) -> int:
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
-                 "checkpoint_every", "val_fraction", "residual", "upper_hidden", "io_to_io", *TRAIN_SIZE_FLAGS)
+                 "checkpoint_every", "val_fraction", "residual", "angle_weight", "upper_hidden", "io_to_io",
+                 *TRAIN_SIZE_FLAGS)
 
 
 def cmd_train(args) -> int:
@@ -589,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "tau_fast": "MTRNN fast time constant", "tau_slow": "MTRNN slow time constant",
                               "modules": "CW-RNN modules"}[flag])
     tr.add_argument("--upper-hidden", type=int, default=None, help="node size of the upper layer")
+    tr.add_argument("--angle-weight", type=float, default=None,
+                    help="deviation from the paper (option): weight of the joint-angle targets in the training loss "
+                         "(default 1, plain MSE)")
     tr.add_argument("--io-to-io", action="store_true", default=None,
                     help="MTRNN: connect the I/O units to themselves (the paper's table has I/O <- Fast only, so "
                          "the prediction at t sees the input only up to t-1)")

@@ -42,3 +42,14 @@ def test_shared_normaliser_gives_leader_and_follower_one_range_and_symmetric_tor
     z = norm.normalise(tau)
     assert np.isclose(z[0, 5], -z[0, 2])
     assert np.all(norm.normalise(seq) >= -1 - 1e-12) and np.all(norm.normalise(seq) <= 1 + 1e-12)
+
+
+def test_angle_weight_scales_only_the_angle_targets():
+    from bilateral_il.training.trainer import masked_mse, target_weights
+
+    model = BilateralModel(ModelConfig("lstm", "f2fl", 1, {"hidden": 4}))
+    w = target_weights(model, 10.0)
+    assert w.tolist() == [10, 1, 1, 10, 1, 1] and target_weights(model, 1.0) is None
+    pred, target = torch.zeros(1, 1, 6), torch.ones(1, 1, 6)
+    valid = torch.ones(1, 1, 6, dtype=torch.bool)
+    assert float(masked_mse(pred, target, valid, w)) == (10 + 1 + 1 + 10 + 1 + 1) / 6

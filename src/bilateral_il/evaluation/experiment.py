@@ -185,6 +185,8 @@ RECIPES = {
     "more-data": Recipe(data_scale=4),
     "hold": Recipe(interpolate=False),
     "lower-ar5": Recipe(train={"ar": 5}),
+    "upper-ar1": Recipe(train={"upper_ar": 1}),
+    "angle-weight": Recipe(train={"angle_weight": 10.0}),
 }
 
 

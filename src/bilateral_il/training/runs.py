@@ -224,9 +224,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
-    checkpoint_every,
-    val_fraction, residual, max_train_seconds (per layer), hidden, …, upper_hidden); absent ones take their
-    defaults. Returns each trained layer's metrics."""
+    checkpoint_every, val_fraction, residual, angle_weight, max_train_seconds (per layer), hidden, …, upper_hidden);
+    absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
@@ -247,7 +246,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           batch_size=((pick("upper_batch_size") or pick("batch_size")) if name == "upper"
                                       else pick("batch_size")) or 16,
                           checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
-                          val_fraction=pick("val_fraction") or 0.2)
+                          val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0)
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
                                     force and lower_from is None, progress, stop_after_epoch,

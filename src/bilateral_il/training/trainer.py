@@ -33,6 +33,9 @@ class TrainConfig:
     val_fraction: float = 0.2
     grad_clip: float | None = 1.0
     """Deviation (option): global gradient-norm clipping; the paper does not say. None turns it off."""
+    angle_weight: float = 1.0
+    """Deviation (option): weight of the joint-angle targets in the training loss (validation stays plain MSE).
+    1 is the paper's plain MSE, where the noisier velocity and torque channels dominate."""
 
     def __post_init__(self):
         if self.ar < 1:
@@ -47,13 +50,22 @@ class TrainConfig:
         return asdict(self)
 
 
-def masked_mse(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
+               weights: torch.Tensor | None = None) -> torch.Tensor:
     v = valid.float()
-    return ((pred - target) ** 2 * v).sum() / v.sum().clamp_min(1.0)
+    w = v if weights is None else v * weights
+    return ((pred - target) ** 2 * w).sum() / v.sum().clamp_min(1.0)
+
+
+def target_weights(model: BilateralModel, angle_weight: float) -> torch.Tensor | None:
+    """Per output: angle_weight for a joint angle (channel index ≡ 0 mod 3), 1 otherwise; None when all are 1."""
+    if angle_weight == 1.0:
+        return None
+    return torch.tensor([angle_weight if c % 3 == 0 else 1.0 for _, c in model.scheme.targets])
 
 
 def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None, optimiser=None,
-                  grad_clip: float | None = None) -> float:
+                  grad_clip: float | None = None, weights: torch.Tensor | None = None) -> float:
     """One pass over a batch of sequences; with an optimiser, one update per chunk. Returns the mean loss."""
     inputs, targets, valid, goals = batch["inputs"], batch["targets"], batch["valid"], batch.get("goals")
     B, T, _ = inputs.shape
@@ -64,7 +76,7 @@ def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None
         sl = slice(t0, min(T, t0 + chunk))
         g = None if goals is None else goals[:, sl]
         pred, state, previous = model.unroll(inputs[:, sl], state, t0, ar, g, previous)
-        loss = masked_mse(pred, targets[:, sl], valid[:, sl])
+        loss = masked_mse(pred, targets[:, sl], valid[:, sl], weights)
         w = float(valid[:, sl].sum())
         if optimiser is not None and w > 0:
             optimiser.zero_grad(set_to_none=True)
@@ -101,8 +113,9 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
+        weights = target_weights(model, cfg.angle_weight)
         losses = [run_sequences(model, {k: v[idx] for k, v in train_data.items()}, cfg.ar, cfg.chunk, optimiser,
-                                cfg.grad_clip) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
+                                cfg.grad_clip, weights) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
         train_loss = float(np.mean(losses))
         wall = time.perf_counter() - t0  # training time: the validation pass is not counted
         val_loss = None
