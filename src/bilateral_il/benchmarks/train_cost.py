@@ -6,7 +6,8 @@ f × the validation loss of repeating the last state, for each f in RULE_FACTORS
 something; 0.5: it predicts twice as well as holding still). Training runs until the strictest rule is met. Validation is computed after every epoch; the time
 counted is training time only (the epochs' wall time without their validation passes). A layer that has not met the rule when its budget runs out
 is extrapolated: log(validation loss) against training time, fitted by least squares over the second half of its
-epochs, solved for the rule's loss; with no downward trend the time is reported as not reachable (None).
+epochs (all of them when fewer than 4), solved for the rule's loss and never earlier than the time already spent;
+with no downward trend the time is reported as not reachable (None).
 """
 
 from __future__ import annotations
@@ -33,14 +34,17 @@ class _Done(Exception):
 
 def extrapolate(times: np.ndarray, losses: np.ndarray, target: float) -> float | None:
     """Training time at which the log-linear trend of the second half of the curve reaches target."""
-    half = len(times) // 2
-    t, y = np.asarray(times[half:], float), np.log(np.asarray(losses[half:], float))
-    if len(t) < 2 or np.ptp(t) == 0:
+    t, y = np.asarray(times, float), np.asarray(losses, float)
+    ok = np.isfinite(t) & np.isfinite(y) & (y > 0)
+    t, y = t[ok], np.log(y[ok])
+    if len(t) >= 4:  # the second half: the trend once the first fast drop is over
+        t, y = t[len(t) // 2:], y[len(y) // 2:]
+    if len(t) < 2 or np.ptp(t) == 0 or not target > 0:
         return None
     slope, intercept = np.polyfit(t, y, 1)
-    if slope >= 0:
+    if not slope < 0:
         return None
-    return float((np.log(target) - intercept) / slope)
+    return float(max((np.log(target) - intercept) / slope, t[-1]))  # never before the time already spent
 
 
 def time_to_rule(episodes, model: str, scheme: str, sizes: dict, upper_sizes: dict, layer: str, ar: int,

@@ -242,9 +242,11 @@ def selected_checkpoints(history: list[dict], every: int, count: int) -> list[in
     """The paper's selection (§IV): E_med from the validation-loss curve (here: the checkpoint with the lowest
     validation loss that leaves room for the window), then E_med, E_med ± Δ, E_med ± 2Δ. The paper's Δ = 1000 of
     tens of thousands of epochs becomes a tenth of the run, a whole number of checkpoint intervals."""
-    ckpts = [h["epoch"] for h in history if h["val_loss"] != "" and h["epoch"] % every == 0]
-    loss = {h["epoch"]: float(h["val_loss"]) for h in history if h["val_loss"] != ""}
-    epochs = max(ckpts)  # the run's length, also when a time budget ended it early
+    loss = {h["epoch"]: float(h["val_loss"]) for h in history if h["val_loss"] != ""}  # one per checkpoint on disk
+    ckpts = sorted(loss)
+    if not ckpts:
+        raise ExperimentError("the run has no checkpoint with a validation loss to select from")
+    epochs = ckpts[-1]  # the run's length, also when a time budget ended it early
     if count == 1:
         return [min(ckpts, key=loss.get)]
     delta = max(every, round(epochs / 10 / every) * every)
@@ -277,6 +279,8 @@ def _epochs(run: Path) -> dict:
 
 
 def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
+    if hierarchy and not (run / "config.json").exists():  # killed before the manifest was written
+        return False
     layers = {run / "upper": settings["upper_epochs"], run / "lower": settings["epochs"]} if hierarchy else \
         {run: settings["epochs"]}
     def done(d: Path, epochs: int) -> bool:
@@ -328,6 +332,10 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         methods = [m for m in methods if m.key in only]
     for r in recipes or ():
         recipe(r)
+    if lower_from is not None:  # a reused run: only what changes at run time can vary
+        if any(recipe(r).train or recipe(r).data_scale != 1 or recipe(r).dart_force_n for r in recipes or ()):
+            raise ExperimentError("--lower-from reuses a trained run: only the paper and hold recipes apply")
+        recipes = list(recipes or ["paper"])
     out = Path(out)
     request = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name, "tune": tune,
                "methods": sorted(only or []), "recipes": None if recipes is None else list(recipes),
@@ -387,6 +395,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
 
     for recipe_name, _, _ in jobs:  # every dataset now, so that the collect stage's time is the collecting
         demonstrations(recipe(recipe_name))
+    trajectories = None
+    if name == "write-xyz":
+        trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
 
     results: dict = {}
     for recipe_name, m, key_ in jobs:
@@ -407,9 +418,6 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
                          "recipe": recipe_name, "data": str(data), "epochs": _epochs(run)}
 
-    trajectories = None
-    if name == "write-xyz":
-        trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
     for recipe_name, m, key_ in jobs:
         stage()
         interpolate = recipe(recipe_name).interpolate
