@@ -716,8 +716,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and the hierarchies also under residual, the best found so far): paper, residual, "
                          "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, or combinations such as "
-                         "more-data+residual; results are "
-                         "keyed <method>+<recipe>")
+                         "more-data+residual; results are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

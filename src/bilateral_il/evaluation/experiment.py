@@ -27,7 +27,7 @@ from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
-from ..training.runs import train_run
+from ..training.runs import HIERARCHIES, train_run
 from .evaluate import condition_key, evaluate
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
@@ -214,7 +214,7 @@ class ExperimentError(ValueError):
 
 def method_settings(method: Method, experiment: Experiment, preset: Preset) -> dict:
     """The paper's sizes; a preset's size_scale shrinks the flat baselines (the hierarchies' layers are small)."""
-    scale = 1.0 if method.model in ("prop1", "prop2") else preset.size_scale
+    scale = 1.0 if method.model in HIERARCHIES else preset.size_scale
     sizes = {k: (max(4, int(round(v * scale))) if k in ("hidden", "upper_hidden", "fast", "slow") else v)
              for k, v in PAPER_SIZES[experiment.sizes][method.model].items()}
     if "modules" in sizes:  # CW-RNN modules split the hidden units evenly
@@ -255,23 +255,30 @@ def selected_checkpoints(history: list[dict], every: int, count: int) -> list[in
     return [c for c in (e_med + k * delta for k in (-2, -1, 0, 1, 2)) if c in loss]
 
 
+def _layers(run: Path) -> dict[str, Path]:
+    """A run folder's layer folders: a hierarchy's upper and lower, or the flat model's run itself."""
+    return {"upper": run / "upper", "lower": run / "lower"} if (run / "lower").exists() else {"model": run}
+
+
+def _selected_layer(run: Path) -> Path:
+    """The layer whose checkpoints are selected and whose losses are reported: the lower one, or the model."""
+    return list(_layers(run).values())[-1]
+
+
 def _history(run: Path) -> list[dict]:
     import torch
 
-    layer = run / "lower" if (run / "lower").exists() else run
-    return torch.load(layer / "last.pt", weights_only=False)["history"]
+    return torch.load(_selected_layer(run) / "last.pt", weights_only=False)["history"]
 
 
 def _train_seconds(run: Path) -> float:
-    layers = [run / "upper", run / "lower"] if (run / "lower").exists() else [run]
-    return float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers))
+    return float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in _layers(run).values()))
 
 
 def _epochs(run: Path) -> dict:
     """Per layer: epochs trained, planned, and whether the time budget ended the training."""
-    layers = {"upper": run / "upper", "lower": run / "lower"} if (run / "lower").exists() else {"model": run}
     out = {}
-    for name, d in layers.items():
+    for name, d in _layers(run).items():
         m = json.loads((d / "metrics.json").read_text())
         out[name] = {"trained": m.get("epochs_trained", m["epochs"]), "planned": m["epochs"],
                      "budget_stopped": m.get("budget_stopped", False)}
@@ -283,6 +290,7 @@ def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
         return False
     layers = {run / "upper": settings["upper_epochs"], run / "lower": settings["epochs"]} if hierarchy else \
         {run: settings["epochs"]}
+
     def done(d: Path, epochs: int) -> bool:
         if not (d / "metrics.json").exists():
             return False
@@ -356,7 +364,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
-        [("paper", m) for m in methods] + [(FOUND_RECIPE, m) for m in methods if m.model in ("prop1", "prop2")]
+        [("paper", m) for m in methods] + [(FOUND_RECIPE, m) for m in methods if m.model in HIERARCHIES]
     jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
     # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
     timings_path = out / "timings.json"
@@ -413,7 +421,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         else:
             if tune:
                 settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
-            if not _trained(run, settings, m.model in ("prop1", "prop2")):
+            if not _trained(run, settings, m.model in HIERARCHIES):
                 train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress)
         results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
                          "recipe": recipe_name, "data": str(data), "epochs": _epochs(run)}
@@ -423,19 +431,18 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         interpolate = recipe(recipe_name).interpolate
         run = Path(results[key_]["run_dir"])
         ckpts = selected_checkpoints(_history(run), preset.checkpoint_every, preset.selection)
-        # A hierarchy's upper layer runs at its last epoch: its validation loss at AR 5 is no guide to the closed
-        # loop, where it reads the measured state every 20 steps (its best-validation epoch wrote worse B's here).
-        upper = None
         eval_dir = out / "eval" / key_
         if trajectories is None:
+            # A hierarchy's upper layer runs at its last epoch: its validation loss at AR 5 is no guide to the closed
+            # loop, where it reads the measured state every 20 steps (its best-validation epoch wrote worse B's).
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                    interpolate, progress=progress, upper_checkpoint=upper)
+                                                    interpolate, progress=progress)
             per_condition = info["per_condition"]
         else:  # one direct-teaching trajectory per height drives the lower layer
             per_condition = {}
             for cond in conditions:
                 trajectory, duration_s = trajectories[cond[key]]
-                sub = eval_dir / f"{cond[key]:g}"
+                sub = eval_dir / condition_key(cond)
                 info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
                                                    trajectory, progress,
                                                    task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
@@ -443,10 +450,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
                               "letter_success_rate": _letter_rates(eval_dir),
                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
-                              "upper_checkpoint": upper,
                               "eval_dir": str(eval_dir)})
-        metrics_dir = run / "lower" if (run / "lower").exists() else run
-        metrics = json.loads((metrics_dir / "metrics.json").read_text())
+        metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
         results[key_].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})
 
     stage()  # report

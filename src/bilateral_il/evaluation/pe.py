@@ -108,19 +108,19 @@ def trial_curves(episodes, episode_index: int, trial_parquet: Path, channels: li
     import pyarrow.parquet as pq
 
     from ..data import channel_names
-    from ..data.preprocess import decimate
+    from ..data.preprocess import MODEL_PERIOD_S, decimate, decimation_factor
 
     table = pq.read_table(trial_parquet)
     n3 = 3 * episodes[0].n_joints
     follower = np.asarray(table.column("observation.state").combine_chunks().flatten().to_numpy()).reshape(-1, n3)
     names = channel_names(episodes[0].n_joints)
-    run = follower[::20]
+    run = follower[::decimation_factor(1000.0)]  # bil eval records at the 1 kHz control rate
     ref = decimate(episodes[episode_index])[0][:, :n3]
     curves = {}
     for c in channels:
         i = names.index(c)
         t, s = pe_over_time(run[:, i], ref[:, i], k=k, n=n, stride=stride, alpha=alpha, seed=seed)
-        curves[c] = (t * 0.02, s)
+        curves[c] = (t * MODEL_PERIOD_S, s)
     return curves
 
 

@@ -215,7 +215,7 @@ def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_siz
     return {"upper": (upper, grid), "lower": (lower, 1)}
 
 
-SIZE_KEYS = ("hidden", "layers", "fast", "slow", "tau_fast", "tau_slow", "modules", "io_to_io")
+SIZE_KEYS = tuple(dict.fromkeys(k for sizes in DEFAULT_SIZES.values() for k in sizes))  # every core's sizes
 
 
 def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, settings: dict, seed: int = 0,

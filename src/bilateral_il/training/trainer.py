@@ -110,10 +110,10 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
     n = train_data["inputs"].shape[0]
     bar = tqdm(range(start_epoch + 1, cfg.epochs + 1), initial=start_epoch, total=cfg.epochs, desc="train",
                unit="epoch", disable=not progress)
+    weights = target_weights(model, cfg.angle_weight)
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
-        weights = target_weights(model, cfg.angle_weight)
         losses = [run_sequences(model, {k: v[idx] for k, v in train_data.items()}, cfg.ar, cfg.chunk, optimiser,
                                 cfg.grad_clip, weights) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
         train_loss = float(np.mean(losses))
