@@ -264,7 +264,7 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "angle_weight", "upper_hidden", "io_to_io",
-                 *TRAIN_SIZE_FLAGS)
+                 "upper_grid_phases", *TRAIN_SIZE_FLAGS)
 
 
 def cmd_train(args) -> int:
@@ -347,12 +347,13 @@ def cmd_eval(args) -> int:
         from .data import load_dataset
         episodes = _dataset_error(load_dataset, args.drive_lower_with, require_fps=1000)
         from .data.preprocess import decimate
-        trajectory = decimate(episodes[0])[0][:, 0:9:3]  # the follower's angles at the model period
+        trajectory = decimate(episodes[0])[0][:, :3 * episodes[0].n_joints]  # the follower state at the model period
     out = Path(args.out)
     _fresh_output(out, args.force, ("eval_info.json",))
     try:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
-                          not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint)
+                          not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint,
+                          upper_measure_every=args.upper_measure_every)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -599,6 +600,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--residual", action="store_true", default=None,
                     help="deviation from the paper (option): predict each target as the follower's present value "
                          "plus a learned change, with one normalisation range shared by leader and follower")
+    tr.add_argument("--upper-grid-phases", action="store_true", default=None,
+                    help="deviation from the paper (option): train a hierarchy's upper layer on every phase of its "
+                         "20- or 10-step grid (20 or 10 times the sequences), not only the grid that starts at step 0")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")
@@ -642,9 +646,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="epoch of the checkpoint (a hierarchy's lower layer; default the last)")
     ev.add_argument("--upper-checkpoint", type=int, default=None,
                     help="epoch of a hierarchy's upper layer (default the last)")
+    ev.add_argument("--upper-measure-every", type=int, default=1, metavar="N",
+                    help="deviation from the paper (option): a hierarchy's upper layer reads the measured follower "
+                         "state only at every N-th refresh and its own last prediction otherwise (default 1: always "
+                         "measured, as in the paper)")
     ev.add_argument("--checkpoints", type=lambda s: [int(x) for x in s.split(",")], default=None,
                     help="several epochs: the share that succeed per condition, as the paper's tables")
-    ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower angles drive a Proposed II "
+    ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower state drives a hierarchy's "
                                                "lower layer in place of its upper layer (experiment 3)")
     ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
     ev.add_argument("--gains", default="sim", choices=("sim", "paper"))

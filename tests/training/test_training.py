@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from bilateral_il.data import Episode
-from bilateral_il.models import GOALS, BilateralModel, ModelConfig
+from bilateral_il.models import GOALS, BilateralModel, ModelConfig, make_scheme
 from bilateral_il.training import TrainConfig, train_layer
 from bilateral_il.training.data import goal_sequence, model_tensors
 from bilateral_il.training.trainer import run_sequences
@@ -106,3 +106,13 @@ def test_training_beats_holding_the_last_state(tmp_path):
     m = train_layer(tmp_path / "r", _episodes(6, 1000), ModelConfig("lstm", "f2fl", 1, {"hidden": 32}),
                     TrainConfig(epochs=40, ar=1, checkpoint_every=40, batch_size=8, chunk=25), progress=False)
     assert m["val_loss"] < m["hold_baseline_val_loss"], m
+
+
+def test_grid_phases_keep_every_phase_of_a_coarse_grid():
+    s = np.arange(40, dtype=np.float32)[:, None].repeat(6, axis=1)  # channel values = t
+    scheme = make_scheme("upper1", 1)
+    one = model_tensors([s], scheme, 1, grid=4)
+    every = model_tensors([s], scheme, 1, grid=4, grid_phases=True)
+    assert one["inputs"].shape == (1, 10, 3) and every["inputs"].shape == (4, 10, 3)
+    assert every["inputs"][:, 0, 0].tolist() == [0, 1, 2, 3] and every["inputs"][2, :3, 0].tolist() == [2, 6, 10]
+    assert every["targets"][2, 0, 0] == 6  # F at the next step of its own grid

@@ -309,7 +309,7 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
             collect([Task("write", "XYZ", repetitions, paper_height_mm=h)], 1, seed, gains, path, force=True,
                     progress=progress, direct_teaching=True)
         episode = load_dataset(path)[0]
-        trajectories[h] = (decimate(episode)[0][:, 0:3 * episode.n_joints:3], episode.duration_s)
+        trajectories[h] = (decimate(episode)[0][:, :3 * episode.n_joints], episode.duration_s)
     return trajectories
 
 

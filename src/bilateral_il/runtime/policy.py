@@ -1,7 +1,7 @@
 """The policy a rig talks to: `reset()`, then `step(follower_state, t) -> leader_command` every model period
 (20 ms), in SI units, the normaliser applied outside the model. A hierarchical policy refreshes its upper layer's
-goal every 20 (Proposed I) or 10 (Proposed II) steps, in `_refresh_goal`; a Proposed II lower layer can instead be
-driven by any angle trajectory (the paper's experiment 3)."""
+goal every 20 (Proposed I) or 10 (Proposed II) steps, in `_refresh_goal`; a lower layer can instead be driven by a
+recorded follower trajectory (the paper's experiment 3 for Proposed II; a diagnosis for Proposed I)."""
 
 from __future__ import annotations
 
@@ -55,8 +55,11 @@ class _Layer:
         self.state = self.model.init_state(1)
         self.t = 0
 
-    def step(self, s: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+    def step(self, s: np.ndarray, goal: np.ndarray | None = None, previous: np.ndarray | None = None) -> np.ndarray:
+        """`previous`: this layer's last prediction, fed back into the slots its scheme feeds back."""
         x = torch.as_tensor(s[self.inputs], dtype=torch.float32)[None]
+        if previous is not None:
+            x = self.model.feed_back(x, torch.as_tensor(previous, dtype=torch.float32)[None])
         g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
         with torch.no_grad():
             y, self.state = self.model.step(x, self.state, self.t, g)
@@ -67,10 +70,15 @@ class _Layer:
 class Policy:
     """A flat model or a hierarchy from a run folder (see training/runs.py). `checkpoint` picks the epoch of the
     flat model or of the lower layer (the layers train for different numbers of epochs, as in the paper);
-    `upper_checkpoint` the upper layer's. None: the last."""
+    `upper_checkpoint` the upper layer's. None: the last. `upper_measure_every` N (deviation, option): the upper
+    layer reads the measured follower state only at every N-th refresh and its own previous prediction at the
+    others, the feeding rule it was trained with at autoregressive number N; 1 (the paper): always measured."""
 
     def __init__(self, run: Path, checkpoint: int | None = None, drive_lower_with: np.ndarray | None = None,
-                 upper_checkpoint: int | None = None):
+                 upper_checkpoint: int | None = None, upper_measure_every: int = 1):
+        if upper_measure_every < 1:
+            raise PolicyError(f"upper_measure_every must be >= 1, got {upper_measure_every}")
+        self.upper_measure_every = upper_measure_every
         run = Path(run)
         if not (run / "config.json").exists():
             raise PolicyError(f"{run}: not a run folder (no config.json)")
@@ -84,11 +92,12 @@ class Policy:
             lower, norm, cfg = load_layer(run, checkpoint)
             self.upper = None
             if drive_lower_with is not None:
-                raise PolicyError(f"{run}: --drive-lower-with needs a Proposed II run (a hierarchy), this is flat")
+                raise PolicyError(f"{run}: --drive-lower-with needs a hierarchy's run (Proposed I or II), this is flat")
         self.lower = _Layer(lower, norm)
         self.goal: GoalSpec | None = lower.config.goal
-        if drive_lower_with is not None and (self.goal is None or self.goal.kind != "angles"):
-            raise PolicyError(f"{run}: --drive-lower-with needs a Proposed II lower layer (angle goals)")
+        if drive_lower_with is not None and np.shape(drive_lower_with)[1:] != (3 * lower.config.n_joints,):
+            raise PolicyError(f"{run}: --drive-lower-with needs the follower state (T, {3 * lower.config.n_joints}), "
+                              f"got shape {np.shape(drive_lower_with)}")
         self.n = lower.config.n_joints
         self.scheme = lower.scheme
         self.config = cfg
@@ -110,17 +119,16 @@ class Policy:
         period = self.goal.period
         if t % period != 0 and self._goal is not None:
             return
-        F = list(range(3 * self.n))
-        theta = F[0::3]
-        if self.trajectory is not None:  # experiment 3: goals from a direct-teaching angle trajectory
+        if self.trajectory is not None:  # experiment 3: goals from a recorded follower trajectory
+            channels, offsets = self.goal.channels_and_offsets(self.n)
             T = len(self.trajectory)
-            rows = [self.trajectory[min(t + period * h, T - 1)] for h in (1, 2, 3, 4)]
-            full = np.zeros((4, 6 * self.n))
-            full[:, theta] = rows
-            normed = self.lower.norm.normalise(full)[:, theta]
-            self._goal = normed.reshape(-1)
+            full = np.zeros((len(offsets), 6 * self.n))
+            full[:, :3 * self.n] = [self.trajectory[min(t + o, T - 1)] for o in offsets]
+            self._goal = self.lower.norm.normalise(full)[:, channels].reshape(-1)
             return
-        y = self.upper.step(self._s)  # the upper layer reads the measured follower state F_t^res
+        k = self.upper.t  # the upper layer's own step counter
+        previous = self._goal if k % self.upper_measure_every else None
+        y = self.upper.step(self._s, previous=previous)  # the measured follower state F_t^res, or its own F̂_t
         self._goal = y  # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), in the upper's normalised units
 
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:

@@ -18,9 +18,10 @@ def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
 
 
 def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, grid: int = 1,
-                  goal: GoalSpec | None = None) -> dict[str, torch.Tensor]:
-    """Pad to the longest sequence; `valid` marks (step, output) pairs whose target exists."""
-    seqs = [s[::grid] for s in sequences]
+                  goal: GoalSpec | None = None, grid_phases: bool = False) -> dict[str, torch.Tensor]:
+    """Pad to the longest sequence; `valid` marks (step, output) pairs whose target exists. A coarse layer reads
+    every grid-th step from step 0, or, with grid_phases, from each of steps 0 … grid−1 (one sequence each)."""
+    seqs = [s[k::grid] for s in sequences for k in (range(grid) if grid_phases else [0])]
     T = max(len(s) for s in seqs)
     S = len(seqs)
     inputs = np.zeros((S, T, scheme.d_in), np.float32)

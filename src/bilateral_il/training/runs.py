@@ -67,7 +67,8 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
     normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
     norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
     scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
-    tensors = lambda seqs: model_tensors(norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal)  # noqa: E731
+    tensors = lambda seqs: model_tensors(norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal,  # noqa: E731
+                                         cfg.grid_phases)
     return LayerData(normaliser, tensors(train_seqs), tensors(val_seqs), hold_baseline_loss(norm(val_seqs), scheme, grid),
                      train_ids, val_ids)
 
@@ -224,7 +225,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
-    checkpoint_every, val_fraction, residual, angle_weight, max_train_seconds (per layer), hidden, …, upper_hidden);
+    checkpoint_every, val_fraction, residual, angle_weight, upper_grid_phases, max_train_seconds (per layer), hidden,
+    …, upper_hidden);
     absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -246,7 +248,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           batch_size=((pick("upper_batch_size") or pick("batch_size")) if name == "upper"
                                       else pick("batch_size")) or 16,
                           checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
-                          val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0)
+                          val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0,
+                          grid_phases=name == "upper" and bool(pick("upper_grid_phases")))
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
                                     force and lower_from is None, progress, stop_after_epoch,

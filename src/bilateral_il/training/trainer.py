@@ -36,6 +36,9 @@ class TrainConfig:
     angle_weight: float = 1.0
     """Deviation (option): weight of the joint-angle targets in the training loss (validation stays plain MSE).
     1 is the paper's plain MSE, where the noisier velocity and torque channels dominate."""
+    grid_phases: bool = False
+    """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
+    grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
 
     def __post_init__(self):
         if self.ar < 1:

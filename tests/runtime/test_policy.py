@@ -1,0 +1,62 @@
+"""The run-time feeding of a hierarchy's upper layer, and a lower layer driven by a recorded trajectory."""
+
+import numpy as np
+import pytest
+import torch
+
+from bilateral_il.cli import main
+from bilateral_il.runtime.policy import Policy, PolicyError
+
+
+class Probe(torch.nn.Module):
+    """A core that records its inputs and predicts 100 + t in every channel."""
+
+    def __init__(self, d_out):
+        super().__init__()
+        self.d_out, self.seen = d_out, []
+
+    def init_state(self, batch):
+        return (torch.zeros(batch, 1),)
+
+    def step(self, x, state, t):
+        self.seen.append((t, x.clone()))
+        return torch.full((x.shape[0], self.d_out), 100.0 + t), state
+
+
+@pytest.fixture(scope="module")
+def prop1_run(small_write_dataset, tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "p1"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
+                 "--upper-hidden", "4", "--out", str(run), "--quiet"]) == 0
+    return run
+
+
+@pytest.mark.parametrize("every", [1, 3])
+def test_upper_reads_the_measured_state_every_nth_refresh(prop1_run, every):
+    policy = Policy(prop1_run, upper_measure_every=every)
+    policy.upper.model.core = Probe(9)
+    follower = np.full(9, 0.01)
+    for t in range(20 * 7):
+        policy.step(follower, t)
+    seen = policy.upper.model.core.seen
+    assert [t for t, _ in seen] == list(range(7))  # one upper step per 20 model steps, on its own counter
+    measured = torch.as_tensor(policy.lower.norm.normalise(np.r_[follower, np.zeros(9)])[:9], dtype=torch.float32)
+    for k, x in seen:
+        expected = measured if k % every == 0 else torch.full((9,), 100.0 + (k - 1))
+        assert torch.allclose(x[0], expected), (every, k)
+
+
+def test_a_recorded_trajectory_drives_a_proposed_i_lower_layer(prop1_run):
+    trajectory = np.linspace(0, 0.5, 100)[:, None] * np.ones(9)  # (T, follower channels)
+    policy = Policy(prop1_run, drive_lower_with=trajectory)
+    assert policy.upper is None
+    policy.step(np.zeros(9), 0)
+    full = np.r_[trajectory[20], np.zeros(9)]
+    assert np.allclose(policy._goal, policy.lower.norm.normalise(full)[:9])  # F(t_r + 20) at t_r = 0
+    for t in range(1, 41):
+        policy.step(np.zeros(9), t)
+    assert np.allclose(policy._goal, policy.lower.norm.normalise(np.r_[trajectory[60], np.zeros(9)])[:9])
+    with pytest.raises(PolicyError, match="follower state"):
+        Policy(prop1_run, drive_lower_with=trajectory[:, :3])
+    with pytest.raises(PolicyError, match=">= 1"):
+        Policy(prop1_run, upper_measure_every=0)
