@@ -264,7 +264,7 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "angle_weight", "upper_hidden", "io_to_io",
-                 "upper_grid_phases", *TRAIN_SIZE_FLAGS)
+                 "upper_grid_phases", "goal_noise", "upper_input_noise", *TRAIN_SIZE_FLAGS)
 
 
 def cmd_train(args) -> int:
@@ -603,6 +603,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--upper-grid-phases", action="store_true", default=None,
                     help="deviation from the paper (option): train a hierarchy's upper layer on every phase of its "
                          "20- or 10-step grid (20 or 10 times the sequences), not only the grid that starts at step 0")
+    tr.add_argument("--goal-noise", type=float, default=None, metavar="STD",
+                    help="deviation from the paper (option): train a hierarchy's lower layer on its goals plus "
+                         "Gaussian noise of this standard deviation (normalised units), one draw per refresh period, "
+                         "so that it tolerates an upper layer's errors (default 0: the true goals)")
+    tr.add_argument("--upper-input-noise", type=float, default=None, metavar="STD",
+                    help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
+                         "units) on a hierarchy's upper-layer inputs in training, targets unchanged (default 0)")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")
@@ -723,8 +730,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and the hierarchies also under residual, the best found so far): paper, residual, "
-                         "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, or combinations such as "
-                         "more-data+residual; results are keyed <method>+<recipe>")
+                         "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, upper-noise, goal-noise, "
+                         "measure-every-5 (run time), or combinations such as upper-noise+measure-every-5; results "
+                         "are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

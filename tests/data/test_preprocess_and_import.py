@@ -80,3 +80,11 @@ def test_csv_import_with_column_map_and_errors(tmp_path):
     _csv(tmp_path / "nan.csv", header, rows)
     with pytest.raises(ValueError, match="nan.csv: column 'qs' row 9"):
         import_csv(tmp_path / "nan.csv", n_joints=1, column_map=cmap)
+
+
+def test_convert_between_normalisers():
+    a = MinMaxNormaliser(("x", "y"), np.array([0.0, -1.0]), np.array([2.0, 1.0]))
+    b = MinMaxNormaliser(("x", "y"), np.array([1.0, -2.0]), np.array([3.0, 2.0]))
+    si = np.array([1.5, 0.5])
+    assert np.allclose(a.convert(a.normalise(si), [0, 1], b), b.normalise(si))
+    assert np.allclose(a.convert(a.normalise(si)[1:], [1], b), b.normalise(si)[1:])

@@ -77,6 +77,9 @@ def test_recipes_combine():
     both = recipe("more-data+residual+hold")
     assert both.data_scale == 4 and both.train == {"residual": True} and not both.interpolate
     assert recipe("paper") == recipe("paper+paper")
+    run_time = recipe("measure-every-5+hold")
+    assert run_time.run_time_only and run_time.upper_measure_every == 5 and not run_time.interpolate
+    assert not recipe("upper-noise+measure-every-5").run_time_only
 
 
 def test_tune_then_train_one_method(tmp_path):

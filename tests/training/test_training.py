@@ -116,3 +116,13 @@ def test_grid_phases_keep_every_phase_of_a_coarse_grid():
     assert one["inputs"].shape == (1, 10, 3) and every["inputs"].shape == (4, 10, 3)
     assert every["inputs"][:, 0, 0].tolist() == [0, 1, 2, 3] and every["inputs"][2, :3, 0].tolist() == [2, 6, 10]
     assert every["targets"][2, 0, 0] == 6  # F at the next step of its own grid
+
+
+def test_goal_noise_is_constant_over_each_refresh_period():
+    from bilateral_il.training.trainer import noisy_goals
+
+    goals = torch.zeros(2, 45, 3)
+    noisy = noisy_goals(goals, 20, 0.1, np.random.default_rng(0))
+    assert noisy.shape == goals.shape
+    assert torch.all(noisy[:, :20] == noisy[:, :1]) and torch.all(noisy[:, 40:] == noisy[:, 40:41])
+    assert not torch.allclose(noisy[:, 0], noisy[:, 20]) and 0.03 < float(noisy.std()) < 0.3

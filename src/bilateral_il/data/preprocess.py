@@ -84,6 +84,11 @@ class MinMaxNormaliser:
     def denormalise(self, y: np.ndarray) -> np.ndarray:
         return (y + 1.0) / 2.0 * self._span + self.minimum
 
+    def convert(self, y: np.ndarray, channels: list[int], to: "MinMaxNormaliser") -> np.ndarray:
+        """Values of these channels, normalised by this normaliser, normalised by `to` instead."""
+        si = (y + 1.0) / 2.0 * self._span[channels] + self.minimum[channels]
+        return 2.0 * (si - to.minimum[channels]) / to._span[channels] - 1.0
+
     def check_channels(self, channels: tuple[str, ...] | list[str], where: str = "the data") -> None:
         if tuple(channels) != self.channels:
             raise ValueError(f"normaliser channels {list(self.channels)[:3]}… ({len(self.channels)}) do not match "

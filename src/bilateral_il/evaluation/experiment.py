@@ -176,6 +176,14 @@ class Recipe:
     """`bil train` options over the method's (residual, ar, upper_epochs, …)."""
     interpolate: bool = True
     """Run time: interpolate the 50 Hz command over its 20 ms (False: hold it)."""
+    upper_measure_every: int = 1
+    """Run time: a hierarchy's upper layer reads the measured state at every N-th refresh (`bil eval
+    --upper-measure-every`)."""
+
+    @property
+    def run_time_only(self) -> bool:
+        """Changes nothing before evaluation, so it shares the run trained without it."""
+        return (self.dart_force_n, self.data_scale, self.train) == (0.0, 1, {})
 
 
 RECIPES = {
@@ -184,6 +192,9 @@ RECIPES = {
     "dart": Recipe(dart_force_n=0.3),
     "more-data": Recipe(data_scale=4),
     "hold": Recipe(interpolate=False),
+    "measure-every-5": Recipe(upper_measure_every=5),
+    "upper-noise": Recipe(train={"upper_input_noise": 0.05}),
+    "goal-noise": Recipe(train={"goal_noise": 0.05}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
@@ -204,7 +215,7 @@ def recipe(name: str) -> Recipe:
     out = Recipe()
     for r in (RECIPES[p] for p in parts):
         out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale, out.train | r.train,
-                     out.interpolate and r.interpolate)
+                     out.interpolate and r.interpolate, max(out.upper_measure_every, r.upper_measure_every))
     return out
 
 
@@ -341,8 +352,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     for r in recipes or ():
         recipe(r)
     if lower_from is not None:  # a reused run: only what changes at run time can vary
-        if any(recipe(r).train or recipe(r).data_scale != 1 or recipe(r).dart_force_n for r in recipes or ()):
-            raise ExperimentError("--lower-from reuses a trained run: only the paper and hold recipes apply")
+        if not all(recipe(r).run_time_only for r in recipes or ()):
+            raise ExperimentError("--lower-from reuses a trained run: only run-time recipes apply ("
+                                  + ", ".join(k for k, v in RECIPES.items() if v.run_time_only) + ")")
         recipes = list(recipes or ["paper"])
     out = Path(out)
     request = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name, "tune": tune,
@@ -413,7 +425,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         chosen = recipe(recipe_name)
         data, episodes = demonstrations(chosen)
         # Recipes that change only the run time share the run of the same data and training.
-        trained_as = [r for r in recipe_name.split("+") if r != "hold"] or ["paper"]
+        trained_as = [r for r in recipe_name.split("+") if not RECIPES[r].run_time_only] or ["paper"]
         run = out / "runs" / (m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
         settings = method_settings(m, experiment, preset) | chosen.train
         if name == "write-xyz" and lower_from is not None:
@@ -428,7 +440,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
 
     for recipe_name, m, key_ in jobs:
         stage()
-        interpolate = recipe(recipe_name).interpolate
+        chosen = recipe(recipe_name)
+        interpolate, every = chosen.interpolate, chosen.upper_measure_every
         run = Path(results[key_]["run_dir"])
         ckpts = selected_checkpoints(_history(run), preset.checkpoint_every, preset.selection)
         eval_dir = out / "eval" / key_
@@ -436,7 +449,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             # A hierarchy's upper layer runs at its last epoch: its validation loss at AR 5 is no guide to the closed
             # loop, where it reads the measured state every 20 steps (its best-validation epoch wrote worse B's).
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                    interpolate, progress=progress)
+                                                    interpolate, progress=progress, upper_measure_every=every)
             per_condition = info["per_condition"]
         else:  # one direct-teaching trajectory per height drives the lower layer
             per_condition = {}

@@ -94,6 +94,7 @@ class Policy:
             if drive_lower_with is not None:
                 raise PolicyError(f"{run}: --drive-lower-with needs a hierarchy's run (Proposed I or II), this is flat")
         self.lower = _Layer(lower, norm)
+        self._upper_channels = [] if self.upper is None else [c for _, c in self.upper.model.scheme.targets]
         self.goal: GoalSpec | None = lower.config.goal
         if drive_lower_with is not None and np.shape(drive_lower_with)[1:] != (3 * lower.config.n_joints,):
             raise PolicyError(f"{run}: --drive-lower-with needs the follower state (T, {3 * lower.config.n_joints}), "
@@ -111,7 +112,9 @@ class Policy:
         if self.upper is not None:
             self.upper.reset()
         self._s = np.zeros(6 * self.n)  # normalised [F_t, L_t]; L_t is the previous prediction
+        self._raw = np.zeros(6 * self.n)  # [F_t, 0] in SI
         self._goal = None
+        self._upper_prediction = None
         self._started = False
 
     def _refresh_goal(self, t: int) -> None:
@@ -127,15 +130,18 @@ class Policy:
             self._goal = self.lower.norm.normalise(full)[:, channels].reshape(-1)
             return
         k = self.upper.t  # the upper layer's own step counter
-        previous = self._goal if k % self.upper_measure_every else None
-        y = self.upper.step(self._s, previous=previous)  # the measured follower state F_t^res, or its own F̂_t
-        self._goal = y  # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), in the upper's normalised units
+        previous = self._upper_prediction if k % self.upper_measure_every else None
+        x = self.upper.norm.normalise(self._raw)  # the measured follower state F_t^res, in the upper's units
+        y = self._upper_prediction = self.upper.step(x, previous=previous)
+        # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from the upper's units to the lower's (the layers
+        # may have been fit on different data)
+        self._goal = self.upper.norm.convert(y, self._upper_channels, self.lower.norm)
 
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
         """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI."""
         n3 = 3 * self.n
-        full = np.concatenate([np.asarray(follower_state, float), np.zeros(n3)])
-        self._s[:n3] = self.lower.norm.normalise(full)[:n3]
+        self._raw[:n3] = follower_state
+        self._s[:n3] = self.lower.norm.normalise(self._raw)[:n3]
         if not self._started:  # no prediction yet: the leader is where the follower is
             self._s[n3:] = self.lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
             self._started = True

@@ -225,7 +225,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
-    checkpoint_every, val_fraction, residual, angle_weight, upper_grid_phases, max_train_seconds (per layer), hidden,
+    checkpoint_every, val_fraction, residual, angle_weight, upper_grid_phases, goal_noise, upper_input_noise, max_train_seconds (per layer), hidden,
     …, upper_hidden);
     absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
@@ -249,7 +249,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                                       else pick("batch_size")) or 16,
                           checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
                           val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0,
-                          grid_phases=name == "upper" and bool(pick("upper_grid_phases")))
+                          grid_phases=name == "upper" and bool(pick("upper_grid_phases")),
+                          goal_noise=(pick("goal_noise") or 0.0) if name == "lower" else 0.0,
+                          input_noise=(pick("upper_input_noise") or 0.0) if name == "upper" else 0.0)
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
                                     force and lower_from is None, progress, stop_after_epoch,

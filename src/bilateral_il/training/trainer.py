@@ -36,6 +36,13 @@ class TrainConfig:
     angle_weight: float = 1.0
     """Deviation (option): weight of the joint-angle targets in the training loss (validation stays plain MSE).
     1 is the paper's plain MSE, where the noisier velocity and torque channels dominate."""
+    goal_noise: float = 0.0
+    """Deviation (option): a lower layer trains on goals plus Gaussian noise of this standard deviation (normalised
+    units), one draw per goal and refresh period, as an upper layer's errors are; 0 (the paper): the true goals."""
+    input_noise: float = 0.0
+    """Deviation (option): Gaussian noise of this standard deviation (normalised units) on every measured input
+    during training, targets unchanged, so that the model learns to recover from states off the demonstrations;
+    0 (the paper): none."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
@@ -94,6 +101,13 @@ def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None
     return total / max(weight, 1.0)
 
 
+def noisy_goals(goals: torch.Tensor, period: int, std: float, rng: np.random.Generator) -> torch.Tensor:
+    """goals (B, T, G) plus noise that is constant over each refresh period [k·period, (k+1)·period)."""
+    B, T, G = goals.shape
+    blocks = rng.standard_normal((B, -(-T // period), G)).astype(np.float32) * std
+    return goals + torch.from_numpy(np.repeat(blocks, period, axis=1)[:, :T])
+
+
 def batches(n: int, batch_size: int, seed: int, epoch: int) -> list[np.ndarray]:
     order = np.random.default_rng([seed, epoch]).permutation(n)
     return [order[i:i + batch_size] for i in range(0, n, batch_size)]
@@ -114,11 +128,20 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
     bar = tqdm(range(start_epoch + 1, cfg.epochs + 1), initial=start_epoch, total=cfg.epochs, desc="train",
                unit="epoch", disable=not progress)
     weights = target_weights(model, cfg.angle_weight)
+    noise = cfg.goal_noise > 0 and "goals" in train_data
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
-        losses = [run_sequences(model, {k: v[idx] for k, v in train_data.items()}, cfg.ar, cfg.chunk, optimiser,
-                                cfg.grad_clip, weights) for idx in batches(n, cfg.batch_size, cfg.seed, epoch)]
+        rng = np.random.default_rng([cfg.seed, epoch, 1])
+        losses = []
+        for idx in batches(n, cfg.batch_size, cfg.seed, epoch):
+            batch = {k: v[idx] for k, v in train_data.items()}
+            if noise:
+                batch["goals"] = noisy_goals(batch["goals"], model.config.goal.period, cfg.goal_noise, rng)
+            if cfg.input_noise > 0:
+                batch["inputs"] = batch["inputs"] + torch.from_numpy(
+                    rng.standard_normal(batch["inputs"].shape).astype(np.float32) * cfg.input_noise)
+            losses.append(run_sequences(model, batch, cfg.ar, cfg.chunk, optimiser, cfg.grad_clip, weights))
         train_loss = float(np.mean(losses))
         wall = time.perf_counter() - t0  # training time: the validation pass is not counted
         val_loss = None
