@@ -101,6 +101,17 @@ def test_a_run_with_other_settings_is_not_resumed(tmp_path):
         train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=1, ar=5), progress=False)
 
 
+def test_a_run_written_before_an_option_existed_resumes(tmp_path):
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=1), progress=False)
+    path = tmp_path / "r" / "config.json"
+    config = json.loads(path.read_text())
+    del config["train"]["input_noise"]  # as an older version wrote it
+    path.write_text(json.dumps(config))
+    assert train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=2), progress=False)["epochs_trained"] == 2
+
+
 def test_training_beats_holding_the_last_state(tmp_path):
     """A small LSTM F2FL learns the waves below the hold-last-state baseline."""
     m = train_layer(tmp_path / "r", _episodes(6, 1000), ModelConfig("lstm", "f2fl", 1, {"hidden": 32}),

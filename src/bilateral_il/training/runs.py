@@ -111,7 +111,8 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
         no_epochs = lambda d: {k: v for k, v in d.items() if k != "epochs"}  # noqa: E731
         if same(old) != same(json.loads(json.dumps(config))):
             raise RunError(f"{layer_dir}: holds a run with another model or data; pass --force to replace it")
-        if no_epochs(old["train"]) != no_epochs(cfg.to_dict()):
+        # options added since that run was written take their defaults, so the run still resumes
+        if no_epochs(TrainConfig().to_dict() | old["train"]) != no_epochs(cfg.to_dict()):
             raise RunError(f"{layer_dir}: holds a run with other training settings; pass --force to replace it")
     d = layer_data(episodes, model_cfg, cfg, grid)
     layer_dir.mkdir(parents=True, exist_ok=True)
