@@ -263,7 +263,7 @@ def cmd_dataset(args) -> int:
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
-                 "checkpoint_every", "val_fraction", "residual", "angle_weight", "upper_hidden", "io_to_io",
+                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "upper_hidden", "io_to_io",
                  "upper_grid_phases", "goal_noise", "upper_input_noise", *TRAIN_SIZE_FLAGS)
 
 
@@ -600,6 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--residual", action="store_true", default=None,
                     help="deviation from the paper (option): predict each target as the follower's present value "
                          "plus a learned change, with one normalisation range shared by leader and follower")
+    tr.add_argument("--upper-residual", action="store_true", default=None,
+                    help="deviation from the paper (option): --residual for a hierarchy's upper layer alone")
     tr.add_argument("--upper-grid-phases", action="store_true", default=None,
                     help="deviation from the paper (option): train a hierarchy's upper layer on every phase of its "
                          "20- or 10-step grid (20 or 10 times the sequences), not only the grid that starts at step 0")

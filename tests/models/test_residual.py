@@ -53,3 +53,12 @@ def test_angle_weight_scales_only_the_angle_targets():
     pred, target = torch.zeros(1, 1, 6), torch.ones(1, 1, 6)
     valid = torch.ones(1, 1, 6, dtype=torch.bool)
     assert float(masked_mse(pred, target, valid, w)) == (10 + 1 + 1 + 10 + 1 + 1) / 6
+
+
+def test_upper_residual_applies_to_the_upper_layer_alone():
+    from bilateral_il.training.runs import layer_configs
+
+    layers = layer_configs("prop1", "f2fl", 3, {}, {}, upper_residual=True)
+    assert layers["upper"][0].residual and not layers["lower"][0].residual
+    both = layer_configs("prop2", "f2fl", 3, {}, {}, residual=True)
+    assert both["upper"][0].residual and both["lower"][0].residual

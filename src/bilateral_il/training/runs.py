@@ -197,9 +197,11 @@ def loss_figure(path: Path, history: list[dict], hold: float, title: str) -> Non
     plt.close(fig)
 
 
-def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict, residual: bool = False):
+def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict, residual: bool = False,
+                  upper_residual: bool = False):
     """(name, ModelConfig, grid) for each layer a --model trains: one for a flat core, upper and lower for a
-    hierarchy. `residual` applies to every layer, so a hierarchy's layers share one normaliser."""
+    hierarchy. `residual` applies to every layer; `upper_residual` to a hierarchy's upper layer alone (its goals
+    reach the lower layer through each layer's own normaliser)."""
     core = model if model in FLAT_CORES else "lstm"
     wrong = sorted(set(sizes) - set(DEFAULT_SIZES[core]))
     if wrong:
@@ -212,7 +214,8 @@ def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_siz
     if scheme not in ("f2fl", "fl2fl"):
         raise RunError(f"a {model} lower layer is F2FL or FL2FL (paper §III-B/C), got --scheme {scheme}")
     upper_scheme, grid = UPPER[model]
-    upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes, residual=residual)
+    upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes,
+                        residual=residual or upper_residual)
     lower = ModelConfig("lstm", scheme, n_joints, DEFAULT_SIZES["lstm"] | sizes, GOALS[model], residual)
     return {"upper": (upper, grid), "lower": (lower, 1)}
 
@@ -226,14 +229,15 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
-    checkpoint_every, val_fraction, residual, angle_weight, upper_grid_phases, goal_noise, upper_input_noise, max_train_seconds (per layer), hidden,
-    …, upper_hidden);
+    checkpoint_every, val_fraction, residual, upper_residual, angle_weight, upper_grid_phases, goal_noise,
+    upper_input_noise, max_train_seconds (per layer), hidden, …, upper_hidden);
     absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
-    layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)))
+    layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
+                           bool(pick("upper_residual", False)))
     want = ["model"] if "model" in layers else ([layer] if layer else ["upper", "lower"])
     if lower_from is not None:
         copy_lower(Path(lower_from), run, model, force)
