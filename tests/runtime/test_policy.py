@@ -60,3 +60,15 @@ def test_a_recorded_trajectory_drives_a_proposed_i_lower_layer(prop1_run):
         Policy(prop1_run, drive_lower_with=trajectory[:, :3])
     with pytest.raises(PolicyError, match=">= 1"):
         Policy(prop1_run, upper_measure_every=0)
+
+
+def test_eval_can_select_checkpoints_of_the_upper_layer(prop1_run, tmp_path):
+    from bilateral_il.control import preset
+    from bilateral_il.evaluation.evaluate import evaluate
+
+    info = evaluate(prop1_run, [{"paper_height_mm": 45.0}], 1, 0, tmp_path / "e", preset("sim"), [1], progress=False,
+                    checkpoints_of="upper")
+    assert info["checkpoints_of"] == "upper" and info["per_episode"][0]["checkpoint"] == 1
+    with pytest.raises(PolicyError, match="upper.*epoch-000007.pt: no such checkpoint"):
+        evaluate(prop1_run, [{"paper_height_mm": 45.0}], 1, 0, tmp_path / "f", preset("sim"), [7], progress=False,
+                 checkpoints_of="upper")

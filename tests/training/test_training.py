@@ -137,3 +137,14 @@ def test_goal_noise_is_constant_over_each_refresh_period():
     assert noisy.shape == goals.shape
     assert torch.all(noisy[:, :20] == noisy[:, :1]) and torch.all(noisy[:, 40:] == noisy[:, 40:41])
     assert not torch.allclose(noisy[:, 0], noisy[:, 20]) and 0.03 < float(noisy.std()) < 0.3
+
+
+def test_time_warp_replays_a_sequence_faster_or_slower():
+    from bilateral_il.training.data import time_warped
+
+    t = np.arange(11, dtype=float)
+    s = np.stack([t, np.ones(11), t * 0 + 3, 2 * t, np.ones(11), t * 0 - 1], axis=1)  # θ = t, ω = 1, τ = 3 (F and L)
+    fast = time_warped(s, 2.0)
+    assert fast[:, 0].tolist() == [0, 2, 4, 6, 8, 10] and np.all(fast[:, 1] == 2) and np.all(fast[:, 2] == 3)
+    slow = time_warped(s, 0.5)
+    assert len(slow) == 21 and slow[3, 3] == 3.0 and np.all(slow[:, 4] == 0.5) and np.all(slow[:, 5] == -1)

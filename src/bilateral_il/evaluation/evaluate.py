@@ -69,11 +69,16 @@ def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict
 def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
              checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
              progress: bool = True, task: dict | None = None, upper_checkpoint: int | None = None,
-             upper_measure_every: int = 1) -> dict:
+             upper_measure_every: int = 1, checkpoints_of: str = "lower") -> dict:
     """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
-    layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3)."""
+    layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
+    epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
+    paper's selection for its hierarchies), the lower layer then at its last epoch."""
     info = run_task(run) | (task or {})
-    policies = {c: Policy(run, c, drive_lower_with, upper_checkpoint, upper_measure_every) for c in checkpoints}  # fail early if missing
+    if checkpoints_of == "upper":
+        policies = {c: Policy(run, None, drive_lower_with, c, upper_measure_every) for c in checkpoints}
+    else:  # fail early if a checkpoint is missing
+        policies = {c: Policy(run, c, drive_lower_with, upper_checkpoint, upper_measure_every) for c in checkpoints}
     out = Path(out)
     per_episode = []
     children = np.random.SeedSequence(seed).spawn(len(conditions) * trials)
@@ -120,6 +125,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
               "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
+              "checkpoints_of": checkpoints_of,
               "interpolate": interpolate}
     write_json(out / "eval_info.json", result)
     return result

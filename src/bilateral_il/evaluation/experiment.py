@@ -193,7 +193,9 @@ RECIPES = {
     "more-data": Recipe(data_scale=4),
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
-    "upper-noise": Recipe(train={"upper_input_noise": 0.05}),
+    "upper-noise": Recipe(train={"upper_input_noise": 0.1}),
+    "upper-b8": Recipe(train={"upper_batch_size": 8}),
+    "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
@@ -276,10 +278,10 @@ def _selected_layer(run: Path) -> Path:
     return list(_layers(run).values())[-1]
 
 
-def _history(run: Path) -> list[dict]:
+def _history(layer: Path) -> list[dict]:
     import torch
 
-    return torch.load(_selected_layer(run) / "last.pt", weights_only=False)["history"]
+    return torch.load(layer / "last.pt", weights_only=False)["history"]
 
 
 def _train_seconds(run: Path) -> float:
@@ -443,13 +445,17 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         chosen = recipe(recipe_name)
         interpolate, every = chosen.interpolate, chosen.upper_measure_every
         run = Path(results[key_]["run_dir"])
-        ckpts = selected_checkpoints(_history(run), preset.checkpoint_every, preset.selection)
+        # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
+        # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
+        # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
+        on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
+        layer = _layers(run)["upper" if on_upper else list(_layers(run))[-1]]
+        ckpts = selected_checkpoints(_history(layer), preset.checkpoint_every, preset.selection)
         eval_dir = out / "eval" / key_
         if trajectories is None:
-            # A hierarchy's upper layer runs at its last epoch: its validation loss at AR 5 is no guide to the closed
-            # loop, where it reads the measured state every 20 steps (its best-validation epoch wrote worse B's).
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                    interpolate, progress=progress, upper_measure_every=every)
+                                                    interpolate, progress=progress, upper_measure_every=every,
+                                                    checkpoints_of="upper" if on_upper else "lower")
             per_condition = info["per_condition"]
         else:  # one direct-teaching trajectory per height drives the lower layer
             per_condition = {}
@@ -463,6 +469,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
                               "letter_success_rate": _letter_rates(eval_dir),
                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
+                              "checkpoints_of": "upper" if on_upper else ("lower" if "upper" in _layers(run) else "model"),
                               "eval_dir": str(eval_dir)})
         metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
         results[key_].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})

@@ -17,6 +17,16 @@ def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
     return np.concatenate([s[np.minimum(t_r + o, T - 1)][:, channels] for o in offsets], axis=1)
 
 
+def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
+    """The sequence replayed `rate` times as fast: linear interpolation at steps 0, rate, 2·rate, …, and the
+    velocity channels (ω: index ≡ 1 mod 3, both arms) scaled by rate; angles and torques are kept as they were."""
+    T = len(s)
+    steps = np.arange(0.0, T - 1 + 1e-9, rate)
+    out = np.stack([np.interp(steps, np.arange(T), s[:, c]) for c in range(s.shape[1])], axis=1)
+    out[:, 1::3] *= rate
+    return out
+
+
 def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, grid: int = 1,
                   goal: GoalSpec | None = None, grid_phases: bool = False) -> dict[str, torch.Tensor]:
     """Pad to the longest sequence; `valid` marks (step, output) pairs whose target exists. A coarse layer reads

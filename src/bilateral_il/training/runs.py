@@ -19,7 +19,7 @@ from ..data.preprocess import MinMaxNormaliser, decimate, split_episodes
 from ..io import atomic_path, write_json
 from ..models import GOALS, UPPER, BilateralModel, ModelConfig
 from ..models.schemes import make_scheme
-from .data import hold_baseline_loss, model_tensors
+from .data import hold_baseline_loss, model_tensors, time_warped
 from .trainer import TrainConfig, evaluate, train
 
 FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
@@ -67,6 +67,7 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
     normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
     norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
     scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
+    train_seqs = train_seqs + [time_warped(s, r) for r in cfg.time_warps for s in train_seqs]
     tensors = lambda seqs: model_tensors(norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal,  # noqa: E731
                                          cfg.grid_phases)
     return LayerData(normaliser, tensors(train_seqs), tensors(val_seqs), hold_baseline_loss(norm(val_seqs), scheme, grid),
@@ -108,8 +109,9 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     if (layer_dir / "config.json").exists():  # resume only the same run, possibly to more epochs
         old = json.loads((layer_dir / "config.json").read_text())
         same = lambda d: {k: v for k, v in d.items() if k not in ("train", "train_episodes", "val_episodes")}  # noqa: E731
-        no_epochs = lambda d: {k: v for k, v in d.items() if k != "epochs"}  # noqa: E731
-        if same(old) != same(json.loads(json.dumps(config))):
+        as_json = lambda d: json.loads(json.dumps(d))  # noqa: E731
+        no_epochs = lambda d: {k: v for k, v in as_json(d).items() if k != "epochs"}  # noqa: E731
+        if same(old) != same(as_json(config)):
             raise RunError(f"{layer_dir}: holds a run with another model or data; pass --force to replace it")
         # options added since that run was written take their defaults, so the run still resumes
         if no_epochs(TrainConfig().to_dict() | old["train"]) != no_epochs(cfg.to_dict()):
@@ -230,7 +232,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
     checkpoint_every, val_fraction, residual, upper_residual, angle_weight, upper_grid_phases, goal_noise,
-    upper_input_noise, max_train_seconds (per layer), hidden, …, upper_hidden);
+    upper_input_noise, upper_time_warps, max_train_seconds (per layer), hidden, …, upper_hidden);
     absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -256,7 +258,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0,
                           grid_phases=name == "upper" and bool(pick("upper_grid_phases")),
                           goal_noise=(pick("goal_noise") or 0.0) if name == "lower" else 0.0,
-                          input_noise=(pick("upper_input_noise") or 0.0) if name == "upper" else 0.0)
+                          input_noise=(pick("upper_input_noise") or 0.0) if name == "upper" else 0.0,
+                          time_warps=tuple(pick("upper_time_warps") or ()) if name == "upper" else ())
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
                                     force and lower_from is None, progress, stop_after_epoch,

@@ -43,6 +43,9 @@ class TrainConfig:
     """Deviation (option): Gaussian noise of this standard deviation (normalised units) on every measured input
     during training, targets unchanged, so that the model learns to recover from states off the demonstrations;
     0 (the paper): none."""
+    time_warps: tuple[float, ...] = ()
+    """Deviation (option): also train on every training sequence replayed at these speed factors (e.g. 0.8, 1.25),
+    so that a layer cannot tell where it is in the task from the time alone; () (the paper): none."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
@@ -53,6 +56,9 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
             raise ValueError(f"epochs {self.epochs}, batch_size {self.batch_size} and checkpoint_every "
                              f"{self.checkpoint_every} must be >= 1")
+        if any(r <= 0 for r in self.time_warps):
+            raise ValueError(f"time warps must be > 0, got {self.time_warps}")
+        object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
         if self.chunk is not None and self.chunk < 1:
             raise ValueError(f"chunk must be >= 1 or None, got {self.chunk}")
 
