@@ -264,7 +264,8 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "upper_hidden", "io_to_io",
-                 "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_time_warps", *TRAIN_SIZE_FLAGS)
+                 "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_time_warps",
+                 *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -622,6 +623,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--upper-input-noise", type=float, default=None, metavar="STD",
                     help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
                          "units) on a hierarchy's upper-layer inputs in training, targets unchanged (default 0)")
+    tr.add_argument("--upper-velocity-noise", type=float, default=None, metavar="STD",
+                    help="--upper-input-noise for the velocity inputs alone (default: --upper-input-noise)")
     tr.add_argument("--upper-time-warps", type=_rates, default=None, metavar="R,R,...",
                     help="deviation from the paper (option): also train a hierarchy's upper layer on each training "
                          "sequence replayed at these speed factors (e.g. 0.8,1.25), so that it reads where it is in "

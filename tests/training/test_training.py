@@ -148,3 +148,13 @@ def test_time_warp_replays_a_sequence_faster_or_slower():
     assert fast[:, 0].tolist() == [0, 2, 4, 6, 8, 10] and np.all(fast[:, 1] == 2) and np.all(fast[:, 2] == 3)
     slow = time_warped(s, 0.5)
     assert len(slow) == 21 and slow[3, 3] == 3.0 and np.all(slow[:, 4] == 0.5) and np.all(slow[:, 5] == -1)
+
+
+def test_input_noise_per_slot_sets_velocities_apart():
+    from bilateral_il.training.trainer import input_noise_std
+
+    model = BilateralModel(ModelConfig("lstm", "upper1", 2))  # inputs θ ω τ θ ω τ
+    assert input_noise_std(model, TrainConfig()) is None
+    assert input_noise_std(model, TrainConfig(input_noise=0.1)).tolist() == pytest.approx([0.1] * 6)
+    std = input_noise_std(model, TrainConfig(input_noise=0.1, velocity_input_noise=0.5))
+    assert std.tolist() == pytest.approx([0.1, 0.5, 0.1] * 2)

@@ -50,3 +50,26 @@ def test_two_workers_share_one_postgres_study(small_dataset, tmp_path):
     done = [t for t in study.trials if t.state.is_finished() and "skipped" not in t.user_attrs]  # complete or pruned
     assert len(done) == n and sorted(t.number for t in done) == sorted(mine[0] | mine[1])
     assert all(t.state.is_finished() for t in study.trials)  # none left running: none lost
+
+
+def test_a_killed_workers_trial_is_failed_and_replaced(small_dataset, tmp_path, monkeypatch):
+    """A RUNNING trial whose worker died (no heartbeat for the grace period) neither blocks nor counts."""
+    import time
+
+    from bilateral_il.data import load_dataset
+    from bilateral_il.training import TrainConfig
+    from bilateral_il.training import tune as tune_module
+
+    monkeypatch.setattr(tune_module, "HEARTBEAT_S", 1)
+    monkeypatch.setattr(tune_module, "GRACE_PERIOD_S", 1)
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    storage = tune_module._storage(url)
+    study = optuna.create_study(study_name="s", storage=storage, direction="minimize")
+    dead = study.ask()  # a trial a killed worker left RUNNING, its last heartbeat now old
+    storage.record_heartbeat(dead._trial_id)
+    time.sleep(2)
+    cfg = TrainConfig(epochs=1, checkpoint_every=1)
+    out = tune_module.tune(load_dataset(small_dataset), "lstm", "f2fl", None, cfg, 2, tmp_path, url, "s")
+    study = optuna.load_study(study_name="s", storage=url)
+    assert study.trials[0].state == optuna.trial.TrialState.FAIL
+    assert out["complete_trials"] + out["pruned_trials"] == 2 and out["trials_this_worker"] == [1, 2]

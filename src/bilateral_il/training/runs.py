@@ -232,7 +232,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
     checkpoint_every, val_fraction, residual, upper_residual, angle_weight, upper_grid_phases, goal_noise,
-    upper_input_noise, upper_time_warps, max_train_seconds (per layer), hidden, …, upper_hidden);
+    upper_input_noise, upper_velocity_noise, upper_time_warps, max_train_seconds (per layer), hidden, …, upper_hidden);
     absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -259,6 +259,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           grid_phases=name == "upper" and bool(pick("upper_grid_phases")),
                           goal_noise=(pick("goal_noise") or 0.0) if name == "lower" else 0.0,
                           input_noise=(pick("upper_input_noise") or 0.0) if name == "upper" else 0.0,
+                          velocity_input_noise=pick("upper_velocity_noise") if name == "upper" else None,
                           time_warps=tuple(pick("upper_time_warps") or ()) if name == "upper" else ())
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,

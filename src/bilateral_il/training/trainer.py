@@ -43,6 +43,9 @@ class TrainConfig:
     """Deviation (option): Gaussian noise of this standard deviation (normalised units) on every measured input
     during training, targets unchanged, so that the model learns to recover from states off the demonstrations;
     0 (the paper): none."""
+    velocity_input_noise: float | None = None
+    """The same for the velocity inputs alone (None: input_noise): the measured velocity is what differs most
+    between a closed loop and the demonstrations."""
     time_warps: tuple[float, ...] = ()
     """Deviation (option): also train on every training sequence replayed at these speed factors (e.g. 0.8, 1.25),
     so that a layer cannot tell where it is in the task from the time alone; () (the paper): none."""
@@ -107,6 +110,13 @@ def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None
     return total / max(weight, 1.0)
 
 
+def input_noise_std(model: BilateralModel, cfg: TrainConfig) -> np.ndarray | None:
+    """Per input slot: the training noise's standard deviation (velocity slots: index ≡ 1 mod 3), None if none."""
+    vel = cfg.input_noise if cfg.velocity_input_noise is None else cfg.velocity_input_noise
+    std = np.array([vel if c % 3 == 1 else cfg.input_noise for c in model.scheme.inputs], np.float32)
+    return std if std.any() else None
+
+
 def noisy_goals(goals: torch.Tensor, period: int, std: float, rng: np.random.Generator) -> torch.Tensor:
     """goals (B, T, G) plus noise that is constant over each refresh period [k·period, (k+1)·period)."""
     B, T, G = goals.shape
@@ -135,6 +145,7 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
                unit="epoch", disable=not progress)
     weights = target_weights(model, cfg.angle_weight)
     noise = cfg.goal_noise > 0 and "goals" in train_data
+    input_std = input_noise_std(model, cfg)
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
@@ -144,9 +155,9 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
             batch = {k: v[idx] for k, v in train_data.items()}
             if noise:
                 batch["goals"] = noisy_goals(batch["goals"], model.config.goal.period, cfg.goal_noise, rng)
-            if cfg.input_noise > 0:
+            if input_std is not None:
                 batch["inputs"] = batch["inputs"] + torch.from_numpy(
-                    rng.standard_normal(batch["inputs"].shape).astype(np.float32) * cfg.input_noise)
+                    rng.standard_normal(batch["inputs"].shape).astype(np.float32) * input_std)
             losses.append(run_sequences(model, batch, cfg.ar, cfg.chunk, optimiser, cfg.grad_clip, weights))
         train_loss = float(np.mean(losses))
         wall = time.perf_counter() - t0  # training time: the validation pass is not counted

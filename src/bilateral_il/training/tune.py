@@ -3,12 +3,15 @@
 Objective: the validation loss of free-running prediction (ground truth at t = 0 only), with median pruning on the
 checkpoints' validation losses. The study lives in any SQLAlchemy storage (a SQLite file in the run folder by
 default); several `bil tune` processes on one study (PostgreSQL for many machines) share the work, and together
-complete exactly `trials` trials: a trial started once the study is full is closed as pruned, with a note.
+complete exactly `trials` trials: a trial started once the study is full is closed as pruned, with a note. A
+worker killed mid-trial stops sending Optuna heartbeats; its trial is failed after GRACE_PERIOD_S and its place
+given to a new one, so a resumed search finishes.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 import optuna
@@ -16,6 +19,29 @@ import optuna
 from ..data import Episode
 from .runs import FREE_RUNNING, layer_configs, train_layer
 from .trainer import TrainConfig
+
+HEARTBEAT_S = 10
+GRACE_PERIOD_S = 60
+"""A RUNNING trial without a heartbeat for this long belongs to a killed worker: Optuna marks it failed."""
+
+
+def _storage(url: str) -> optuna.storages.RDBStorage:
+    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 4, and what failing stale trials needs
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_PERIOD_S)
+
+
+def _counted(trial: optuna.trial.FrozenTrial) -> bool:
+    """A trial that counts towards `trials`: complete, or pruned by the pruner (not skipped)."""
+    ok = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    return trial.state in ok and "skipped" not in trial.user_attrs
+
+
+def _place(study: optuna.Study, number: int) -> int:
+    """The trial's place in the search: its number, less the failed and skipped trials before it."""
+    lost = sum(1 for t in study.get_trials(deepcopy=False) if t.number < number and
+               (t.state == optuna.trial.TrialState.FAIL or "skipped" in t.user_attrs))
+    return number - lost
 
 
 def suggest_sizes(trial: optuna.Trial, model: str) -> tuple[dict, dict]:
@@ -40,8 +66,9 @@ def _open_study(name: str, storage: str, sampler) -> optuna.Study:
     and the study; the loser retries and joins."""
     for attempt in range(8):
         try:
-            return optuna.create_study(study_name=name, storage=storage, direction="minimize", load_if_exists=True,
-                                       sampler=sampler, pruner=optuna.pruners.MedianPruner(n_warmup_steps=1))
+            return optuna.create_study(study_name=name, storage=_storage(storage), direction="minimize",
+                                       load_if_exists=True, sampler=sampler,
+                                       pruner=optuna.pruners.MedianPruner(n_warmup_steps=1))
         except Exception:  # noqa: BLE001 (sqlalchemy integrity/programming errors of the race)
             if attempt == 7:
                 raise
@@ -61,7 +88,7 @@ def tune(episodes: list[Episode], model: str, scheme: str, layer: str | None, cf
     mine = []
 
     def objective(trial: optuna.Trial) -> float:
-        if trial.number >= trials:  # the study is full: another worker took the last trial
+        if _place(study, trial.number) >= trials:  # the study is full: another worker took the last trial
             trial.set_user_attr("skipped", "study already had its trials")
             raise optuna.TrialPruned()
         mine.append(trial.number)
@@ -81,11 +108,15 @@ def tune(episodes: list[Episode], model: str, scheme: str, layer: str | None, cf
         return metrics["val_loss_free_running"]
 
     def full(study_, _trial):
-        done = [t for t in study_.get_trials(deepcopy=False) if t.state.is_finished() and "skipped" not in t.user_attrs]
-        if len(done) >= trials:
+        if sum(map(_counted, study_.get_trials(deepcopy=False))) >= trials:
             study_.stop()
 
-    while sum(1 for t in study.get_trials(deepcopy=False) if t.state.is_finished() and "skipped" not in t.user_attrs) < trials:
+    while sum(map(_counted, study.get_trials(deepcopy=False))) < trials:
+        running = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.RUNNING]
+        if running and sum(map(_counted, study.get_trials(deepcopy=False))) + len(running) >= trials:
+            time.sleep(HEARTBEAT_S)  # the rest is in other workers' hands (or a killed one's, until its grace ends)
+            optuna.storages.fail_stale_trials(study)
+            continue
         study.optimize(objective, n_trials=1, callbacks=[full])
     finished = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
     best = min(finished, key=lambda t: t.value) if finished else None
