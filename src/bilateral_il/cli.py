@@ -748,7 +748,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="perturbed trials per condition and checkpoint (default the preset's: quick 3, standard 10)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
-                         "paper, and the hierarchies also under residual, the best found so far): paper, residual, "
+                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise, the best found so "
+                         "far): paper, residual, "
                          "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, upper-noise, goal-noise, "
                          "measure-every-5 (run time), or combinations such as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")

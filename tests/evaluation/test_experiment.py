@@ -4,7 +4,8 @@ resumes (nothing retrained) and a different request in the same folder is refuse
 import json
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.experiment import EXPERIMENTS, PRESETS, Preset, run_experiment, selected_checkpoints
+from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, Preset, run_experiment,
+                                               selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -33,14 +34,14 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     out = tmp_path / "exp"
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
-    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl",
-                                       "prop1-f2fl+residual"}  # the hierarchy also under the best recipe found
+    found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
         assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
         assert m["train_seconds"] > 0 and (out / "runs" / key / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / key)
-    assert results["methods"]["prop1-f2fl+residual"]["settings"]["residual"] is True
+    assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report

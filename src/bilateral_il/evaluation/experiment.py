@@ -193,7 +193,7 @@ RECIPES = {
     "more-data": Recipe(data_scale=4),
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
-    "upper-noise": Recipe(train={"upper_input_noise": 0.1}),
+    "upper-noise": Recipe(train={"upper_input_noise": 0.2}),
     "upper-b8": Recipe(train={"upper_batch_size": 8}),
     "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
@@ -203,7 +203,7 @@ RECIPES = {
 }
 
 
-FOUND_RECIPE = "residual"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise"
 """Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
 hierarchies when --recipes is not given."""
 
