@@ -84,6 +84,8 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "lstm", "--layer", "upper"], ["--layer", "prop1 and prop2"]),
     (["--model", "prop1", "--scheme", "f2l"], ["F2FL or FL2FL"]),
     (["--model", "lstm", "--modules", "4"], ["--modules", "does not apply"]),
+    (["--model", "prop1", "--upper-input-noise", "-0.1"], ["--upper-input-noise -0.1", ">= 0"]),
+    (["--model", "prop1", "--upper-time-warps", "0.8,0"], ["--upper-time-warps", "> 0"]),
 ])
 def test_bad_train_input(data, tmp_path, args, words):
     r = bil("train", "--data", str(data), *args, "--out", str(tmp_path / "x"))

@@ -300,6 +300,9 @@ def cmd_train(args) -> int:
         raise UsageError(f"--ar {ar} with --scheme f2l: F2L feeds nothing back (teacher forcing), so --ar must be 1")
     if model == "mtrnn" and scheme == "f2fl":
         raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
+    for name in ("goal_noise", "upper_input_noise", "upper_velocity_noise"):
+        if (pick(name) or 0.0) < 0:
+            raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
     if args.layer and model not in ("prop1", "prop2"):
         raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
     if args.lower_from and model not in ("prop1", "prop2"):

@@ -59,6 +59,9 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
             raise ValueError(f"epochs {self.epochs}, batch_size {self.batch_size} and checkpoint_every "
                              f"{self.checkpoint_every} must be >= 1")
+        if min(self.goal_noise, self.input_noise, self.velocity_input_noise or 0.0) < 0:
+            raise ValueError(f"noise standard deviations must be >= 0, got goal {self.goal_noise}, input "
+                             f"{self.input_noise}, velocity {self.velocity_input_noise}")
         if any(r <= 0 for r in self.time_warps):
             raise ValueError(f"time warps must be > 0, got {self.time_warps}")
         object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
