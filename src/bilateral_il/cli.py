@@ -594,7 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 3e-3)")
     tr.add_argument("--batch-size", type=_positive_int, default=None, help="sequences per batch (default 16)")
     tr.add_argument("--upper-batch-size", type=_positive_int, default=None,
-                    help="sequences per batch of the upper layer when both train (default --batch-size)")
+                    help="sequences per batch of a hierarchy's upper layer (default --batch-size)")
     tr.add_argument("--chunk", type=_positive_int, default=None, help="truncated-BPTT chunk in model steps")
     tr.add_argument("--checkpoint-every", type=_positive_int, default=None, help="epochs (default 10)")
     tr.add_argument("--val-fraction", type=float, default=None, help="validation episodes share (default 0.2)")

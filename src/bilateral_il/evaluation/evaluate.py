@@ -75,10 +75,9 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
     paper's selection for its hierarchies), the lower layer then at its last epoch."""
     info = run_task(run) | (task or {})
-    if checkpoints_of == "upper":
-        policies = {c: Policy(run, None, drive_lower_with, c, upper_measure_every) for c in checkpoints}
-    else:  # fail early if a checkpoint is missing
-        policies = {c: Policy(run, c, drive_lower_with, upper_checkpoint, upper_measure_every) for c in checkpoints}
+    of_upper = checkpoints_of == "upper"
+    policies = {c: Policy(run, None if of_upper else c, drive_lower_with, c if of_upper else upper_checkpoint,
+                          upper_measure_every) for c in checkpoints}  # fail early if a checkpoint is missing
     out = Path(out)
     per_episode = []
     children = np.random.SeedSequence(seed).spawn(len(conditions) * trials)

@@ -274,7 +274,7 @@ def _layers(run: Path) -> dict[str, Path]:
 
 
 def _selected_layer(run: Path) -> Path:
-    """The layer whose checkpoints are selected and whose losses are reported: the lower one, or the model."""
+    """The layer whose losses are reported: the lower one, or the model."""
     return list(_layers(run).values())[-1]
 
 
@@ -448,9 +448,10 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
         # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
         # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
-        on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
-        layer = _layers(run)["upper" if on_upper else list(_layers(run))[-1]]
-        ckpts = selected_checkpoints(_history(layer), preset.checkpoint_every, preset.selection)
+        layers = _layers(run)
+        on_upper = preset.selection > 1 and trajectories is None and "upper" in layers
+        selected = "upper" if on_upper else list(layers)[-1]  # upper, lower or model
+        ckpts = selected_checkpoints(_history(layers[selected]), preset.checkpoint_every, preset.selection)
         eval_dir = out / "eval" / key_
         if trajectories is None:
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
@@ -469,7 +470,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
                               "letter_success_rate": _letter_rates(eval_dir),
                               "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
-                              "checkpoints_of": "upper" if on_upper else ("lower" if "upper" in _layers(run) else "model"),
+                              "checkpoints_of": selected,
                               "eval_dir": str(eval_dir)})
         metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
         results[key_].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})

@@ -249,18 +249,17 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
         model_cfg, grid = layers[name]
         ar = pick("ar") or 1
         epochs = pick("epochs") or 100
-        cfg = TrainConfig(epochs=(pick("upper_epochs") or epochs) if name == "upper" else epochs,
-                          ar=(pick("upper_ar") or ar) if name == "upper" else ar,
-                          lr=pick("lr") or 3e-3, chunk=pick("chunk"),
-                          batch_size=((pick("upper_batch_size") or pick("batch_size")) if name == "upper"
-                                      else pick("batch_size")) or 16,
-                          checkpoint_every=pick("checkpoint_every") or 10, seed=seed,
-                          val_fraction=pick("val_fraction") or 0.2, angle_weight=pick("angle_weight") or 1.0,
-                          grid_phases=name == "upper" and bool(pick("upper_grid_phases")),
-                          goal_noise=(pick("goal_noise") or 0.0) if name == "lower" else 0.0,
-                          input_noise=(pick("upper_input_noise") or 0.0) if name == "upper" else 0.0,
-                          velocity_input_noise=pick("upper_velocity_noise") if name == "upper" else None,
-                          time_warps=tuple(pick("upper_time_warps") or ()) if name == "upper" else ())
+        per_layer = {  # options that apply to one layer of a hierarchy; the others keep their defaults
+            "upper": {"epochs": pick("upper_epochs") or epochs, "ar": pick("upper_ar") or ar,
+                      "batch_size": pick("upper_batch_size") or pick("batch_size") or 16,
+                      "grid_phases": bool(pick("upper_grid_phases")), "input_noise": pick("upper_input_noise") or 0.0,
+                      "velocity_input_noise": pick("upper_velocity_noise"),
+                      "time_warps": tuple(pick("upper_time_warps") or ())},
+            "lower": {"goal_noise": pick("goal_noise") or 0.0}}.get(name, {})
+        cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16} | per_layer),
+                          lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
+                          seed=seed, val_fraction=pick("val_fraction") or 0.2,
+                          angle_weight=pick("angle_weight") or 1.0)
         layer_dir = run if name == "model" else run / name
         results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
                                     force and lower_from is None, progress, stop_after_epoch,

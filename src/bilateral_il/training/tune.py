@@ -111,9 +111,13 @@ def tune(episodes: list[Episode], model: str, scheme: str, layer: str | None, cf
         if sum(map(_counted, study_.get_trials(deepcopy=False))) >= trials:
             study_.stop()
 
-    while sum(map(_counted, study.get_trials(deepcopy=False))) < trials:
-        running = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.RUNNING]
-        if running and sum(map(_counted, study.get_trials(deepcopy=False))) + len(running) >= trials:
+    while True:
+        now = study.get_trials(deepcopy=False)
+        done = sum(map(_counted, now))
+        if done >= trials:
+            break
+        running = sum(t.state == optuna.trial.TrialState.RUNNING for t in now)
+        if running and done + running >= trials:
             time.sleep(HEARTBEAT_S)  # the rest is in other workers' hands (or a killed one's, until its grace ends)
             optuna.storages.fail_stale_trials(study)
             continue
