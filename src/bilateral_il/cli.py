@@ -376,6 +376,23 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_dagger(args) -> int:
+    from .control import preset
+    from .evaluation.dagger import DaggerError, dagger
+    from .runtime.policy import PolicyError
+
+    for name in ("rounds", "rollouts", "epochs"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    try:
+        log = dagger(Path(args.run), preset(args.gains), args.rounds, args.rollouts, args.epochs, args.seed,
+                     Path(args.data) if args.data else None, args.label, not args.quiet)
+    except (DaggerError, PolicyError) as e:
+        raise UsageError(str(e)) from None
+    print(json.dumps(log, indent=2))
+    return 0
+
+
 def cmd_pe(args) -> int:
     from .data import channel_names, load_dataset
     from .evaluation.pe import pe_figure_for_trial
@@ -690,6 +707,30 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--force", action="store_true")
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=cmd_eval)
+
+    dg = sub.add_parser("dagger", help="deviation from the paper (option): refine a hierarchy's upper layer on "
+                                       "its own closed-loop rollouts (DAgger)",
+                        description="Each round rolls the trained policy out on the perturbed simulator at the "
+                                    "trained conditions, labels every state its upper layer read with where the "
+                                    "demonstration of that condition goes next (aligned by dynamic time warping on "
+                                    "the joint angles), and fine-tunes RUN/upper on the demonstrations plus all "
+                                    "rounds' rollouts. The lower layer is not touched. RUN/upper/dagger/rounds.json "
+                                    "records each round; a killed run resumes. The upper layer must train at "
+                                    "--upper-ar 1.")
+    dg.add_argument("run", help="a Proposed I or II run folder of bil train")
+    dg.add_argument("--data", help="the run's demonstrations (default: the folder it was trained on)")
+    dg.add_argument("--rounds", type=int, default=3, help="rollout-and-fine-tune rounds (default 3)")
+    dg.add_argument("--rollouts", type=int, default=4, help="perturbed rollouts per trained condition per round "
+                                                            "(default 4)")
+    dg.add_argument("--epochs", type=int, default=100, help="fine-tuning epochs per round (default 100)")
+    dg.add_argument("--label", default="clock", choices=("clock", "progress", "ahead"),
+                    help="the label of a visited state: the demonstration's state one upper period after its own "
+                         "time (clock, default: the operator's plan runs on time), after the aligned point "
+                         "(progress), or after the later of the two (ahead)")
+    dg.add_argument("--gains", default="sim", choices=("sim", "paper"))
+    dg.add_argument("--seed", type=int, default=0)
+    dg.add_argument("--quiet", action="store_true")
+    dg.set_defaults(func=cmd_dagger)
 
     pe = sub.add_parser("pe", help="PE divergence (RuLSIF on Hankel samples) of a run against the training data",
                         description="The paper's PE-divergence figure: at each time, the symmetric Pearson divergence "

@@ -3,6 +3,8 @@ resumes (nothing retrained) and a different request in the same folder is refuse
 
 import json
 
+import pytest
+
 from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, Preset, run_experiment,
                                                selected_checkpoints)
@@ -91,3 +93,21 @@ def test_tune_then_train_one_method(tmp_path):
     study = json.loads((out / "runs" / "lstm-f2fl-ar1" / "config.json").read_text())["model"]["core_kwargs"]
     assert (out / "tune" / "lstm-f2fl-ar1" / "study.db").exists()
     assert study["hidden"] == m["settings"]["hidden"] and m["settings"]["hidden"] != 10  # Optuna's, not the preset's
+
+
+def test_a_dagger_recipe_refines_the_upper_layer_and_counts_its_rollouts(tmp_path):
+    out = tmp_path / "dagger"
+    results = run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["dagger"])
+    (m,) = results["methods"].values()
+    run = out / "runs" / "prop1-f2fl+dagger"
+    assert m["run_dir"] == str(run)
+    log = json.loads((run / "upper" / "dagger" / "rounds.json").read_text())
+    assert [r["round"] for r in log["rounds"]] == [1, 2, 3]
+    upper = json.loads((run / "upper" / "metrics.json").read_text())
+    assert upper["epochs_trained"] == TINY.upper_epochs + 3 * 100
+    lower = json.loads((run / "lower" / "metrics.json").read_text())
+    rollouts = sum(r["rollout_seconds"] for r in log["rounds"])
+    assert m["train_seconds"] == pytest.approx(upper["train_seconds"] + lower["train_seconds"] + rollouts)
+    mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
+    run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["dagger"])
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes  # resumed: nothing retrained

@@ -55,6 +55,21 @@ def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
     return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
+def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True):
+    """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
+    strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""
+    task = Task(info["kind"], info.get("text") or "B", info.get("repetitions") or 1, **condition)
+    operator, strokes = make_operator(task, np.zeros(3))
+    q0 = inverse(operator.start_position_m)
+    arrays, reason = run_autonomous(policy, task.scene, gains, q0, info["duration_s"], Perturbation.sample(rng), rng,
+                                    interpolate)
+    verdict = judge(task, arrays, strokes)
+    verdict["success"] = bool(verdict["success"] and reason is None)
+    if reason:
+        verdict["reasons"] = [f"watchdog: {reason}"] + verdict["reasons"]
+    return task, arrays, strokes, reason, verdict
+
+
 def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict) -> None:
     table = pa.table({"tip_pos_m": pa.FixedSizeListArray.from_arrays(pa.array(arrays["tip_pos_m"].ravel()), 3),
                       "normal_force_n": pa.array(arrays["normal_force_n"]),
@@ -86,17 +101,10 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     traces: dict[str, list] = {}
     successes = 0
     for i, (ckpt, cond, k) in enumerate(bar):
-        task = Task(info["kind"], info.get("text") or "B", info.get("repetitions") or 1, **cond)
-        operator, strokes = make_operator(task, np.zeros(3))
-        q0 = inverse(operator.start_position_m)
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
-        arrays, reason = run_autonomous(policies[ckpt], task.scene, gains, q0, info["duration_s"],
-                                        Perturbation.sample(rng), rng, interpolate)
-        verdict = judge(task, arrays, strokes)
-        success = bool(verdict["success"] and reason is None)
-        if reason:
-            verdict["reasons"] = [f"watchdog: {reason}"] + verdict["reasons"]
+        task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate)
+        success = verdict["success"]
         successes += success
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
                  "success": success, "watchdog": reason, "judge": verdict}

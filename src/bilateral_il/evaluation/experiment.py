@@ -28,6 +28,7 @@ from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
 from ..training.runs import HIERARCHIES, train_run
+from .dagger import dagger
 from .evaluate import condition_key, evaluate
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
@@ -65,7 +66,9 @@ class Preset:
     size_scale: float
     """Node sizes of the flat baselines relative to the paper's Optuna results (spec-models §6)."""
     methods: str
-    """"core": Proposed I, LSTM at AR 1 and 20, CW-RNN; "all": every method of the paper's table."""
+    """"core": Proposed I, LSTM at AR 1 and 20, CW-RNN; "study": the paper's main rows, one scheme each (Proposed I
+    and II F2FL, LSTM, CW-RNN, FS-RNN, MTRNN F2L; write-b: Proposed I and the LSTM at AR 1, 5, 20); "all": every
+    method of the paper's tables."""
     tune_trials: int = 8
     """Optuna trials per method with --tune (each trains for a quarter of `epochs`)."""
     train_budget_s: float | None = None
@@ -76,7 +79,7 @@ PRESETS = {
     "quick": Preset(episodes_per_condition=4, repetitions=2, epochs=30, upper_epochs=400, checkpoint_every=10,
                     trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4),
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
-                       trials=10, selection=1, size_scale=0.5, methods="all"),
+                       trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=150.0),
     "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
                     trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=400.0),
 }
@@ -142,9 +145,12 @@ class Experiment:
         baselines = [Method("fsrnn", "f2fl", ar20), Method("mtrnn", "f2l", {"ar": 1}),
                      Method("mtrnn", "fl2fl", {"ar": 1})]  # MTRNN FL2FL at 1: at 20 it did not finish in 24 h
         hierarchies = [prop("prop1", "fl2fl"), prop("prop2", "f2fl"), prop("prop2", "fl2fl")]
+        if which == "study":  # one scheme per method: the paper's main rows
+            hierarchies, baselines = hierarchies[1:2], baselines[:2]
         if self.name == "write-b":  # the autoregressive-number study of experiment 1
-            return core[:1] + hierarchies + [Method("lstm", "f2fl", {"ar": n, "batch_size": 16 if n == 1 else 64},
-                                                    f"-ar{n}") for n in (1, 5, 20)] + core[3:] + baselines
+            return core[:1] + (hierarchies if which == "all" else []) + \
+                [Method("lstm", "f2fl", {"ar": n, "batch_size": 16 if n == 1 else 64}, f"-ar{n}") for n in (1, 5, 20)] + \
+                core[3:] + baselines
         return core[:1] + hierarchies + [Method("lstm", "f2fl", ar20), core[3]] + baselines
 
     def tasks(self, repetitions: int | None, conditions) -> list[Task]:
@@ -179,11 +185,14 @@ class Recipe:
     upper_measure_every: int = 1
     """Run time: a hierarchy's upper layer reads the measured state at every N-th refresh (`bil eval
     --upper-measure-every`)."""
+    dagger_rounds: int = 0
+    """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
+    epochs each, clock labels)."""
 
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.train) == (0.0, 1, {})
+        return (self.dart_force_n, self.data_scale, self.train, self.dagger_rounds) == (0.0, 1, {}, 0)
 
 
 RECIPES = {
@@ -199,6 +208,7 @@ RECIPES = {
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
+    "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
 }
 
@@ -217,7 +227,8 @@ def recipe(name: str) -> Recipe:
     out = Recipe()
     for r in (RECIPES[p] for p in parts):
         out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale, out.train | r.train,
-                     out.interpolate and r.interpolate, max(out.upper_measure_every, r.upper_measure_every))
+                     out.interpolate and r.interpolate, max(out.upper_measure_every, r.upper_measure_every),
+                     max(out.dagger_rounds, r.dagger_rounds))
     return out
 
 
@@ -285,7 +296,11 @@ def _history(layer: Path) -> list[dict]:
 
 
 def _train_seconds(run: Path) -> float:
-    return float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in _layers(run).values()))
+    """Every layer's training time, and DAgger's rollouts (its fine-tuning is in the upper layer's)."""
+    dagger_log = run / "upper" / "dagger" / "rounds.json"
+    rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
+    return rollouts + float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"]
+                                for d in _layers(run).values()))
 
 
 def _epochs(run: Path) -> dict:
@@ -308,9 +323,20 @@ def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
         if not (d / "metrics.json").exists():
             return False
         metrics = json.loads((d / "metrics.json").read_text())
-        return metrics["epochs"] == epochs or metrics.get("budget_stopped", False)
+        return metrics["epochs"] >= epochs or metrics.get("budget_stopped", False)  # more: DAgger fine-tuned it
 
     return all(done(d, epochs) for d, epochs in layers.items())
+
+
+def _shared_lower(base: Path, run: Path, chosen: Recipe, settings: dict, hierarchy: bool) -> dict:
+    """A recipe that changes only a hierarchy's upper layer reuses the lower layer of the paper-recipe run of the
+    same data (`bil train --lower-from`): train_run's keyword arguments, {} when it trains both layers."""
+    upper_only = all(k.startswith("upper_") for k in chosen.train) and (chosen.dart_force_n, chosen.data_scale) == (0.0, 1)
+    if not hierarchy or base == run or not upper_only:
+        return {}
+    if (run / "lower" / "metrics.json").exists():  # copied before an interruption
+        return {"layer": "upper"}
+    return {"lower_from": base} if _trained(base, settings, True) else {}
 
 
 def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, progress: bool) -> dict:
@@ -436,7 +462,10 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             if tune:
                 settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
             if not _trained(run, settings, m.model in HIERARCHIES):
-                train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress)
+                train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
+                          **_shared_lower(out / "runs" / m.key, run, chosen, settings, m.model in HIERARCHIES))
+            if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
+                dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
         results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
                          "recipe": recipe_name, "data": str(data), "epochs": _epochs(run)}
 

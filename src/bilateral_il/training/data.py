@@ -52,6 +52,31 @@ def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, gr
     return out
 
 
+def labelled_tensors(labelled: list[tuple[np.ndarray, np.ndarray]], scheme: Scheme) -> dict[str, torch.Tensor]:
+    """Sequences whose targets are given instead of read ahead in the sequence (DAgger: the states a policy
+    visited, each labelled by an expert). Each pair, normalised: step vectors (K, D) read at step k, and
+    futures (K, max horizon, D), whose [k, h − 1, c] is the target (h, c) at step k."""
+    T = max(len(x) for x, _ in labelled)
+    inputs = np.zeros((len(labelled), T, scheme.d_in), np.float32)
+    targets = np.zeros((len(labelled), T, scheme.d_out), np.float32)
+    valid = np.zeros((len(labelled), T, scheme.d_out), bool)
+    for i, (x, future) in enumerate(labelled):
+        inputs[i, :len(x)] = x[:, list(scheme.inputs)]
+        for j, (h, c) in enumerate(scheme.targets):
+            targets[i, :len(x), j] = future[:, h - 1, c]
+        valid[i, :len(x)] = True
+    return {"inputs": torch.from_numpy(inputs), "targets": torch.from_numpy(targets), "valid": torch.from_numpy(valid)}
+
+
+def concatenated(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Two sets of padded sequences as one, padded to the longer (padding is never valid)."""
+    if set(a) != set(b):
+        raise ValueError(f"cannot join sequences with {sorted(a)} and {sorted(b)}")
+    T = max(a["inputs"].shape[1], b["inputs"].shape[1])
+    pad = lambda x: torch.nn.functional.pad(x, (0, 0, 0, T - x.shape[1]))  # noqa: E731
+    return {k: torch.cat([pad(a[k]), pad(b[k])]) for k in a}
+
+
 def hold_baseline_loss(sequences: list[np.ndarray], scheme: Scheme, grid: int = 1) -> float:
     """MSE of predicting "no change": every target s_{t+h}[c] by s_t[c]."""
     err, count = 0.0, 0

@@ -19,7 +19,7 @@ from ..data.preprocess import MinMaxNormaliser, decimate, split_episodes
 from ..io import atomic_path, write_json
 from ..models import GOALS, UPPER, BilateralModel, ModelConfig
 from ..models.schemes import make_scheme
-from .data import hold_baseline_loss, model_tensors, time_warped
+from .data import concatenated, hold_baseline_loss, labelled_tensors, model_tensors, time_warped
 from .trainer import TrainConfig, evaluate, train
 
 FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
@@ -97,9 +97,11 @@ def _write_losses(path: Path, history: list[dict]) -> None:
 
 def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig,
                 grid: int = 1, data_source: str = "", force: bool = False, progress: bool = True,
-                stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None) -> dict:
+                stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None,
+                labelled: list[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
     """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends at the
-    first checkpoint past that much training time (metrics say `budget_stopped`), and stays ended on resume."""
+    first checkpoint past that much training time (metrics say `budget_stopped`), and stays ended on resume.
+    `labelled`: extra training sequences with given targets, in SI (see `labelled_tensors`; DAgger's)."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
               "n_joints": model_cfg.n_joints, "task": task_info(episodes)}
@@ -123,6 +125,10 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     torch.manual_seed(cfg.seed)
     model = BilateralModel(model_cfg)
     train_data, val_data, hold = d.train, d.val, d.hold
+    if labelled:
+        norm = d.normaliser.normalise
+        train_data = concatenated(train_data, labelled_tensors([(norm(x), norm(f)) for x, f in labelled],
+                                                               make_scheme(model_cfg.scheme, model_cfg.n_joints)))
 
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, history = 0, []
@@ -161,7 +167,7 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
                "epochs": cfg.epochs, "epochs_trained": history[-1]["epoch"] if history else 0,
                "budget_stopped": bool(history) and history[-1]["epoch"] < cfg.epochs, "ar": cfg.ar,
-               "train_sequences": len(d.train["inputs"]),
+               "train_sequences": len(d.train["inputs"]), "labelled_sequences": len(labelled),
                "val_sequences": len(d.val["inputs"])}
     write_json(layer_dir / "metrics.json", metrics)
     loss_figure(layer_dir / "loss.png", history, hold, str(layer_dir))
