@@ -66,6 +66,17 @@ def test_hierarchy_layers_share_a_run_and_a_lower_layer_can_be_reused(data, tmp_
                  "--quiet"]) == 2
 
 
+def test_per_layer_options_reach_only_their_layer(data, tmp_path, capsys):
+    run = tmp_path / "p1"
+    assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
+                 "--lower-angle-weight", "10", "--upper-input-noise", "0.2", "--upper-batch-size", "8", "--out", str(run),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    upper, lower = (json.loads((run / layer / "config.json").read_text())["train"] for layer in ("upper", "lower"))
+    assert (upper["angle_weight"], upper["input_noise"], upper["batch_size"]) == (1.0, 0.2, 8)
+    assert (lower["angle_weight"], lower["input_noise"], lower["batch_size"]) == (10.0, 0.0, 16)
+
+
 def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     run = tmp_path / "r"
     args = ["train", "--data", str(data), "--model", "lstm", "--epochs", "2", "--hidden", "8", "--out", str(run), "--quiet"]

@@ -263,7 +263,8 @@ def cmd_dataset(args) -> int:
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
-                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "upper_hidden", "io_to_io",
+                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
+                 "io_to_io",
                  "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_time_warps",
                  *TRAIN_SIZE_FLAGS)
 
@@ -625,6 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--angle-weight", type=float, default=None,
                     help="deviation from the paper (option): weight of the joint-angle targets in the training loss "
                          "(default 1, plain MSE)")
+    tr.add_argument("--lower-angle-weight", type=float, default=None,
+                    help="--angle-weight for a hierarchy's lower layer alone")
     tr.add_argument("--io-to-io", action="store_true", default=None,
                     help="MTRNN: connect the I/O units to themselves (the paper's table has I/O <- Fast only, so "
                          "the prediction at t sees the input only up to t-1)")
@@ -794,7 +797,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise, the best found so "
                          "far): paper, residual, "
-                         "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, upper-noise, goal-noise, "
+                         "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, lower-aw, upper-noise, goal-noise, "
+                         "dagger, "
                          "measure-every-5 (run time), or combinations such as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")

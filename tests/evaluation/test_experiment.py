@@ -83,6 +83,19 @@ def test_recipes_combine():
     run_time = recipe("measure-every-5+hold")
     assert run_time.run_time_only and run_time.upper_measure_every == 5 and not run_time.interpolate
     assert not recipe("upper-noise+measure-every-5").run_time_only
+    lower = recipe("lower-x4+lower-aw")
+    assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
+    assert not lower.run_time_only and not recipe("dagger").run_time_only
+
+
+def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):
+    out = tmp_path / "lower-x4"
+    run_experiment("write-b", TINY, out, seed=4, progress=False, only=["prop1-f2fl"], recipes=["lower-x4"])
+    run = out / "runs" / "prop1-f2fl+lower-x4"
+    upper, lower = (json.loads((run / layer / "config.json").read_text()) for layer in ("upper", "lower"))
+    assert upper["data"] == str(out / "data") and lower["data"] == str(out / "data-dart0-x4")
+    assert len(lower["train_episodes"]) + len(lower["val_episodes"]) == 4 * 3  # 4x one demonstration per height
+    assert len(upper["train_episodes"]) + len(upper["val_episodes"]) == 3
 
 
 def test_tune_then_train_one_method(tmp_path):

@@ -81,7 +81,7 @@ PRESETS = {
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=150.0),
     "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
-                    trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=400.0),
+                    trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=250.0),
 }
 
 # The paper's Optuna results (spec-models §6), by experiment task: node sizes per method.
@@ -178,6 +178,8 @@ class Recipe:
     """Collect with DART-style pushes on the follower's tool (`bil collect --dart-force-n`)."""
     data_scale: int = 1
     """Demonstrations per condition, times the preset's."""
+    lower_data_scale: int = 1
+    """A hierarchy's lower layer trains on this many times the demonstrations of its upper layer."""
     train: dict = field(default_factory=dict)
     """`bil train` options over the method's (residual, ar, upper_epochs, …)."""
     interpolate: bool = True
@@ -192,7 +194,8 @@ class Recipe:
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.train, self.dagger_rounds) == (0.0, 1, {}, 0)
+        return (self.dart_force_n, self.data_scale, self.lower_data_scale, self.train, self.dagger_rounds) == \
+            (0.0, 1, 1, {}, 0)
 
 
 RECIPES = {
@@ -200,6 +203,7 @@ RECIPES = {
     "residual": Recipe(train={"residual": True}),
     "dart": Recipe(dart_force_n=0.3),
     "more-data": Recipe(data_scale=4),
+    "lower-x4": Recipe(lower_data_scale=4),
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
     "upper-noise": Recipe(train={"upper_input_noise": 0.2}),
@@ -210,6 +214,7 @@ RECIPES = {
     "upper-ar1": Recipe(train={"upper_ar": 1}),
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
+    "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
 }
 
 
@@ -226,9 +231,9 @@ def recipe(name: str) -> Recipe:
         raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)} (combined with +)")
     out = Recipe()
     for r in (RECIPES[p] for p in parts):
-        out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale, out.train | r.train,
-                     out.interpolate and r.interpolate, max(out.upper_measure_every, r.upper_measure_every),
-                     max(out.dagger_rounds, r.dagger_rounds))
+        out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale,
+                     out.lower_data_scale * r.lower_data_scale, out.train | r.train, out.interpolate and r.interpolate,
+                     max(out.upper_measure_every, r.upper_measure_every), max(out.dagger_rounds, r.dagger_rounds))
     return out
 
 
@@ -331,7 +336,8 @@ def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
 def _shared_lower(base: Path, run: Path, chosen: Recipe, settings: dict, hierarchy: bool) -> dict:
     """A recipe that changes only a hierarchy's upper layer reuses the lower layer of the paper-recipe run of the
     same data (`bil train --lower-from`): train_run's keyword arguments, {} when it trains both layers."""
-    upper_only = all(k.startswith("upper_") for k in chosen.train) and (chosen.dart_force_n, chosen.data_scale) == (0.0, 1)
+    upper_only = all(k.startswith("upper_") for k in chosen.train) and \
+        (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale) == (0.0, 1, 1)
     if not hierarchy or base == run or not upper_only:
         return {}
     if (run / "lower" / "metrics.json").exists():  # copied before an interruption
@@ -441,8 +447,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 
+    def lower_demonstrations(r: Recipe) -> tuple[Path, list | None]:
+        return demonstrations(replace(r, data_scale=r.data_scale * r.lower_data_scale, lower_data_scale=1))
+
     for recipe_name, _, _ in jobs:  # every dataset now, so that the collect stage's time is the collecting
         demonstrations(recipe(recipe_name))
+        lower_demonstrations(recipe(recipe_name))
     trajectories = None
     if name == "write-xyz":
         trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
@@ -462,8 +472,15 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             if tune:
                 settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
             if not _trained(run, settings, m.model in HIERARCHIES):
-                train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
-                          **_shared_lower(out / "runs" / m.key, run, chosen, settings, m.model in HIERARCHIES))
+                if chosen.lower_data_scale > 1 and m.model in HIERARCHIES:  # each layer on its own demonstrations
+                    lower_data, lower_episodes = lower_demonstrations(chosen)
+                    train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
+                              layer="upper")
+                    train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
+                              progress=progress, layer="lower")
+                else:
+                    train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
+                              **_shared_lower(out / "runs" / m.key, run, chosen, settings, m.model in HIERARCHIES))
             if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
                 dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
         results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
