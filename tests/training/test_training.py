@@ -112,6 +112,18 @@ def test_a_run_written_before_an_option_existed_resumes(tmp_path):
     assert train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=2), progress=False)["epochs_trained"] == 2
 
 
+def test_a_time_budget_ends_the_run_at_the_epoch_past_it_with_a_checkpoint(tmp_path):
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    cfg = TrainConfig(epochs=20, checkpoint_every=10)
+    m = train_layer(tmp_path / "r", eps, mc, cfg, progress=False, max_train_seconds=1e-9)
+    assert m["budget_stopped"] and m["epochs_trained"] == 1  # not epoch 10, the next checkpoint
+    assert [p.name for p in (tmp_path / "r/checkpoints").iterdir()] == ["epoch-000001.pt"]
+    history = torch.load(tmp_path / "r/last.pt", weights_only=False)["history"]
+    assert history[-1]["val_loss"] != ""  # selectable as a checkpoint
+    assert train_layer(tmp_path / "r", eps, mc, cfg, progress=False, max_train_seconds=1e-9)["epochs_trained"] == 1
+
+
 def test_training_beats_holding_the_last_state(tmp_path):
     """A small LSTM F2FL learns the waves below the hold-last-state baseline."""
     m = train_layer(tmp_path / "r", _episodes(6, 1000), ModelConfig("lstm", "f2fl", 1, {"hidden": 32}),

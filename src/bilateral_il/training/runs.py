@@ -99,8 +99,9 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                 grid: int = 1, data_source: str = "", force: bool = False, progress: bool = True,
                 stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None,
                 labelled: list[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
-    """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends at the
-    first checkpoint past that much training time (metrics say `budget_stopped`), and stays ended on resume.
+    """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends, with a
+    checkpoint, at the first epoch past that much training time (metrics say `budget_stopped`), and stays ended on
+    resume.
     `labelled`: extra training sequences with given targets, in SI (see `labelled_tensors`; DAgger's)."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
@@ -141,7 +142,10 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     def on_epoch(epoch, train_loss, val_loss, wall, opt):
         history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": "" if val_loss is None else val_loss,
                         "wall_s": wall})
-        if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs:
+        if over_budget() and val_loss is None:  # the run ends here: validate and checkpoint this epoch
+            model.eval()
+            val_loss = history[-1]["val_loss"] = evaluate(model, val_data, cfg.ar)
+        if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs or over_budget():
             blob = _checkpoint(model, opt, epoch, history)
             _write_bytes(layer_dir / "checkpoints" / f"epoch-{epoch:06d}.pt", blob)
             _write_bytes(last, blob)
