@@ -445,6 +445,8 @@ def cmd_experiment(args) -> int:
     from .runtime.policy import PolicyError
     from .training import RunError
 
+    if args.train_budget_s is not None and not args.train_budget_s >= 0:
+        raise UsageError(f"--train-budget-s {args.train_budget_s:g}: expected seconds >= 0 (0: no budget)")
     if args.lower_from and args.experiment != "write-xyz":
         raise UsageError("--lower-from applies to write-xyz (a write-abc run's Proposed II, e.g. ABC/runs/prop2-f2fl)")
     if args.lower_from and not (Path(args.lower_from) / "lower" / "metrics.json").exists():
@@ -455,7 +457,7 @@ def cmd_experiment(args) -> int:
                                  args.gains, args.lower_from and Path(args.lower_from), args.tune,
                                  args.methods.split(",") if args.methods else None,
                                  args.recipes.split(",") if args.recipes else None,
-                                 args.trials)
+                                 args.trials, args.train_budget_s)
     except (ExperimentError, RunError, PolicyError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
@@ -793,12 +795,15 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--methods", help="only these methods, by key (e.g. prop1-f2fl,lstm-f2fl-ar20)")
     ex.add_argument("--trials", type=_positive_int, default=None,
                     help="perturbed trials per condition and checkpoint (default the preset's: quick 3, standard 10)")
+    ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
+                    help="training seconds per layer; a method still short of its epochs stops at the first epoch "
+                         "past it and is reported so (default the preset's: quick 100, standard 150, paper 250; 0: "
+                         "none)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
-                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise, the best found so "
-                         "far): paper, residual, "
-                         "dart, more-data, hold, lower-ar5, upper-ar1, angle-weight, lower-aw, upper-noise, goal-noise, "
-                         "dagger, "
+                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw, the "
+                         "best found so far): paper, residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, "
+                         "upper-b8, angle-weight, lower-aw, upper-noise, time-warp, goal-noise, dagger, "
                          "measure-every-5 (run time), or combinations such as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")

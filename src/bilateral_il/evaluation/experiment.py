@@ -77,7 +77,7 @@ class Preset:
 
 PRESETS = {
     "quick": Preset(episodes_per_condition=4, repetitions=2, epochs=30, upper_epochs=400, checkpoint_every=10,
-                    trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4),
+                    trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4, train_budget_s=100.0),
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=150.0),
     "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
@@ -218,7 +218,7 @@ RECIPES = {
 }
 
 
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw"
 """Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
 hierarchies when --recipes is not given."""
 
@@ -361,7 +361,7 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
                    tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
-                   trials: int | None = None) -> dict:
+                   trials: int | None = None, train_budget_s: float | None = None) -> dict:
     """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
     methods by key; `recipes` runs each method under each of these recipes (the ablation of issue 6); None runs
     every method under the paper's recipe and the hierarchies also under FOUND_RECIPE."""
@@ -376,6 +376,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     experiment = EXPERIMENTS[name]
     if trials is not None:
         preset = replace(preset, trials=trials)
+    if train_budget_s is not None:  # 0: no budget
+        preset = replace(preset, train_budget_s=train_budget_s or None)
     methods = experiment.methods(preset.methods)
     if only:
         unknown = sorted(set(only) - {m.key for m in methods})
