@@ -64,6 +64,9 @@ def test_experiment_cli_errors(tmp_path, capsys):
     assert "not an experiment folder" in capsys.readouterr().err
     assert main(["experiment", "write-b", "--lower-from", str(tmp_path), "--out", str(tmp_path / "y")]) == 2
     assert "applies to write-xyz" in capsys.readouterr().err
+    assert main(["experiment", "write-b", "--train-budget-s", "-5", "--out", str(tmp_path / "z")]) == 2
+    assert "--train-budget-s -5: expected seconds >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "z").exists()
 
 
 def test_unknown_methods_and_recipes_are_refused_before_any_work(tmp_path, capsys):
