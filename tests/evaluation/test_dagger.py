@@ -90,6 +90,8 @@ def test_dagger_fine_tunes_the_upper_layer_on_its_rollouts_and_resumes(upper_ar1
     log = json.loads((upper_ar1_run / "upper" / "dagger" / "rounds.json").read_text())
     assert [r["epochs"] for r in log["rounds"]] == [4, 6] and log["rounds"][1]["labelled_sequences"] == 4
     capsys.readouterr()
+    assert main(["dagger", str(upper_ar1_run), "--rounds", "3", "--label", "progress", "--quiet"]) == 2
+    assert "would mix with them" in capsys.readouterr().err
 
 
 def test_dagger_refuses_what_it_cannot_refine(small_write_dataset, tmp_path, capsys):

@@ -129,9 +129,15 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
     folder = upper_dir / "dagger"
     folder.mkdir(exist_ok=True)
     log_path = folder / "rounds.json"
-    log = json.loads(log_path.read_text()) if log_path.exists() else {"base_epochs": None, "rounds": []}
-    if log["base_epochs"] is None:
-        log["base_epochs"] = json.loads((upper_dir / "metrics.json").read_text())["epochs"]
+    asked = {"label": label, "rollouts": rollouts, "epochs_per_round": epochs, "seed": seed}
+    if log_path.exists():
+        log = json.loads(log_path.read_text())
+        if {k: log.get(k) for k in asked} != asked:
+            raise DaggerError(f"{log_path}: holds rounds made with {({k: log.get(k) for k in asked})}; these "
+                              f"settings ({asked}) would mix with them: use a copy of the run made before DAgger")
+    else:  # the upper layer's epochs before DAgger (fewer than planned if a time budget stopped it)
+        log = asked | {"base_epochs": json.loads((upper_dir / "metrics.json").read_text())["epochs_trained"],
+                       "rounds": []}
     labelled: list[tuple[np.ndarray, np.ndarray]] = []
     for r in range(rounds):
         path = folder / f"round-{r}.npz"
