@@ -595,6 +595,30 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.0f} %"
 
 
+def _ar_study(s: dict) -> list[str]:
+    """The autoregressive-number study in words: does AR 20 succeed where AR 1 fails, and if not, why."""
+    runs = {int(k.rsplit("-ar", 1)[1]): r for k, r in s["methods"].items() if k.startswith("lstm-f2fl-ar") and "+" not in k}
+    if not {1, 20} <= set(runs):
+        return []
+    trained = s["conditions"]["trained"]
+    rate = {n: sum(r["success_rate"][c] for c in trained) / len(trained) for n, r in runs.items()}
+    lines = ["", "## Autoregressive number (the paper's experiment 1: AR 20 succeeds where AR 1 fails)", ""]
+    for n, r in sorted(runs.items()):
+        e = r["epochs"]["model"]
+        lines.append(f"- AR {n}: {_pct(rate[n])} of the trials at the trained heights; validation loss "
+                     f"{r['val_loss'] / r['hold_baseline_val_loss']:.3g}x that of holding still; {e['trained']} of "
+                     f"{e['planned']} epochs" + (" (time budget)" if e["budget_stopped"] else "") + ".")
+    ar20 = runs[20]
+    if rate[20] > 0 and rate[1] == 0:
+        verdict = "AR 20 succeeds where AR 1 fails, as the paper found."
+    elif ar20["val_loss"] > ar20["hold_baseline_val_loss"]:
+        verdict = ("AR 20 does not succeed where AR 1 fails here: it has not learned to predict in this training "
+                   "time (its validation loss is above that of holding still), so the comparison is not made.")
+    else:
+        verdict = f"AR 20 does not succeed where AR 1 fails here ({_pct(rate[20])} against {_pct(rate[1])})."
+    return lines + ["", verdict]
+
+
 def report_markdown(s: dict) -> str:
     trained, held = s["conditions"]["trained"], s["conditions"]["held_out"]
     cols = sorted(trained + held, key=float, reverse=True)
@@ -626,6 +650,7 @@ def report_markdown(s: dict) -> str:
                            for n, e in r["epochs"].items())
         lines.append(f"| {key} | {r['train_seconds']:.0f} | {epochs} | {r['val_loss']:.3g} | "
                      f"{r['hold_baseline_val_loss']:.3g} |")
+    lines += _ar_study(s)
     paper = s.get("paper") or {}
     if paper:
         lines += ["", "## The paper's numbers (real rig, RTX 2080 SUPER)", ""]
