@@ -142,7 +142,7 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
     for r in range(rounds):
         path = folder / f"round-{r}.npz"
         if r < len(log["rounds"]):  # finished: its data only
-            labelled += _load_round(path)
+            labelled += _load_round(path)[0]
             continue
         t0 = time.perf_counter()
         if not path.exists():
@@ -167,12 +167,12 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
             _save_round(path, new, {"success": successes / len(children), "rollouts": len(children),
                                     "median_final_lag_s": float(np.median(lags)),
                                     "rollout_seconds": time.perf_counter() - t0})
-        labelled += _load_round(path)
+        pairs, measured = _load_round(path)
+        labelled += pairs
         t0 = time.perf_counter()
         target = log["base_epochs"] + (r + 1) * epochs
         metrics = train_layer(upper_dir, episodes, model_cfg, replace(cfg, epochs=target), grid, config["data"],
                               progress=progress, labelled=labelled)
-        measured = json.loads(str(np.load(path)["measured"]))
         log["rounds"].append(measured | {"round": r + 1, "epochs": target, "labelled_sequences": len(labelled),
                                          "val_loss": metrics["val_loss"],
                                          "fine_tune_seconds": time.perf_counter() - t0})
@@ -187,7 +187,8 @@ def _save_round(path: Path, pairs: list[tuple[np.ndarray, np.ndarray]], measured
             np.savez(f, measured=json.dumps(measured), **arrays)
 
 
-def _load_round(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+def _load_round(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict]:
+    """A round's (visited, future) pairs and what it measured, read once."""
     with np.load(path) as z:
         n = sum(1 for k in z.files if k.startswith("visited_"))
-        return [(z[f"visited_{i}"], z[f"future_{i}"]) for i in range(n)]
+        return [(z[f"visited_{i}"], z[f"future_{i}"]) for i in range(n)], json.loads(str(z["measured"]))
