@@ -170,3 +170,22 @@ def test_input_noise_per_slot_sets_velocities_apart():
     assert input_noise_std(model, TrainConfig(input_noise=0.1)).tolist() == pytest.approx([0.1] * 6)
     std = input_noise_std(model, TrainConfig(input_noise=0.1, velocity_input_noise=0.5))
     assert std.tolist() == pytest.approx([0.1, 0.5, 0.1] * 2)
+
+
+def test_height_shift_lifts_both_tips_and_keeps_velocities_and_torques():
+    from bilateral_il.sim.kinematics import forward, inverse
+    from bilateral_il.training.data import height_shifted
+
+    path = np.stack([np.linspace(0.17, 0.20, 30), np.linspace(-0.02, 0.03, 30), np.full(30, 0.045)], axis=1)
+    q = inverse(path)  # (30, 3) at once: the vectorised kinematics
+    assert np.allclose(forward(q), path, atol=1e-12)
+    s = np.zeros((30, 18))
+    s[:, 0:9:3], s[:, 9:18:3] = q, inverse(path - [0, 0, 0.002])  # the leader pressed 2 mm lower
+    s[:, 1::3], s[:, 2::3] = 0.3, -0.1  # velocities, torques
+    up = height_shifted(s, 12.0, 3)
+    for arm in (slice(0, 9, 3), slice(9, 18, 3)):
+        assert np.allclose(forward(up[:, arm]) - forward(s[:, arm]), [0, 0, 0.012], atol=1e-12)
+    assert np.array_equal(up[:, 1::3], s[:, 1::3]) and np.array_equal(up[:, 2::3], s[:, 2::3])
+    assert np.allclose(height_shifted(up, -12.0, 3), s, atol=1e-12)
+    with pytest.raises(ValueError, match="height shift \\+500 mm"):
+        height_shifted(s, 500.0, 3)

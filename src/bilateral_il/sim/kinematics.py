@@ -10,23 +10,26 @@ _L2 = FOREARM_M + TOOL_TIP_M  # elbow to tool tip: the tool is welded in line wi
 
 
 def forward(q: np.ndarray) -> np.ndarray:
-    """Tip position (3,) for joint angles q = (yaw, shoulder, elbow) [rad]."""
-    t1, t2, t3 = q
+    """Tip position (..., 3) for joint angles q = (yaw, shoulder, elbow) (..., 3) [rad]."""
+    q = np.asarray(q, float)
+    t1, t2, t3 = q[..., 0], q[..., 1], q[..., 2]
     r = UPPER_ARM_M * np.cos(t2) + _L2 * np.cos(t2 + t3)
     z = SHOULDER_HEIGHT_M - UPPER_ARM_M * np.sin(t2) - _L2 * np.sin(t2 + t3)
-    return np.array([r * np.cos(t1), r * np.sin(t1), z])
+    return np.stack([r * np.cos(t1), r * np.sin(t1), z], axis=-1)
 
 
 def inverse(p: np.ndarray) -> np.ndarray:
-    """Joint angles for a tip position (elbow-down branch, θ3 > 0); ValueError where the arm cannot reach."""
-    x, y, z = p
+    """Joint angles (..., 3) for tip positions (..., 3) (elbow-down branch, θ3 > 0); ValueError where the arm
+    cannot reach."""
+    p = np.asarray(p, float)
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
     r, dz = np.hypot(x, y), SHOULDER_HEIGHT_M - z
     c3 = (r * r + dz * dz - UPPER_ARM_M**2 - _L2**2) / (2 * UPPER_ARM_M * _L2)
-    if not -1.0 <= c3 <= 1.0:
+    if np.any(np.abs(c3) > 1.0):
         raise ValueError(f"tip position {np.round(p, 4).tolist()} m is out of the arm's reach")
     t3 = np.arccos(c3)
     t2 = np.arctan2(dz, r) - np.arctan2(_L2 * np.sin(t3), UPPER_ARM_M + _L2 * np.cos(t3))
-    q = np.array([np.arctan2(y, x), t2, t3])
+    q = np.stack([np.arctan2(y, x), t2, t3], axis=-1)
     if np.any(q < JOINT_RANGE_RAD[:, 0]) or np.any(q > JOINT_RANGE_RAD[:, 1]):
         raise ValueError(f"tip position {np.round(p, 4).tolist()} m needs joint angles {np.round(q, 3).tolist()} rad "
                          f"outside the joint ranges {JOINT_RANGE_RAD.tolist()}")

@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from ..models import GoalSpec, Scheme
+from ..sim.kinematics import forward, inverse
 
 
 def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
@@ -24,6 +25,24 @@ def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
     steps = np.arange(0.0, T - 1 + 1e-9, rate)
     out = np.stack([np.interp(steps, np.arange(T), s[:, c]) for c in range(s.shape[1])], axis=1)
     out[:, 1::3] *= rate
+    return out
+
+
+def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int) -> np.ndarray:
+    """The sequence (SI) as if the task stood shift_mm higher: both arms' joint angles moved so that each tip
+    is that much higher at every step (the simulated arm's closed-form kinematics); velocities and torques kept
+    as they were, since the contact torques, not the height, say when the pen touches."""
+    if n_joints != 3:
+        raise ValueError(f"height shifts need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    out = s.copy()
+    for first in (0, 3 * n_joints):  # follower, leader
+        angles = [first + 3 * j for j in range(n_joints)]
+        tip = forward(s[:, angles])
+        tip[:, 2] += shift_mm / 1000.0
+        try:
+            out[:, angles] = inverse(tip)
+        except ValueError as e:
+            raise ValueError(f"height shift {shift_mm:+g} mm: {str(e)[:200]}") from None
     return out
 
 

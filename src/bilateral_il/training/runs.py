@@ -19,7 +19,7 @@ from ..data.preprocess import MinMaxNormaliser, decimate, split_episodes
 from ..io import atomic_path, write_json
 from ..models import GOALS, UPPER, BilateralModel, ModelConfig
 from ..models.schemes import make_scheme
-from .data import concatenated, hold_baseline_loss, labelled_tensors, model_tensors, time_warped
+from .data import concatenated, height_shifted, hold_baseline_loss, labelled_tensors, model_tensors, time_warped
 from .trainer import TrainConfig, evaluate, train
 
 FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
@@ -67,6 +67,7 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
     normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
     norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
     scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
+    train_seqs = train_seqs + [height_shifted(s, h, model_cfg.n_joints) for h in cfg.height_shifts_mm for s in train_seqs]
     train_seqs = train_seqs + [time_warped(s, r) for r in cfg.time_warps for s in train_seqs]
     tensors = lambda seqs: model_tensors(norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal,  # noqa: E731
                                          cfg.grid_phases)
@@ -242,7 +243,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
     checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight, upper_grid_phases,
-    goal_noise, upper_input_noise, upper_velocity_noise, upper_time_warps, max_train_seconds (per layer), hidden, …,
+    goal_noise, upper_input_noise, upper_velocity_noise, upper_time_warps, height_shifts_mm, max_train_seconds (per layer), hidden, …,
     upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -268,7 +269,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
             "lower": {"goal_noise": pick("goal_noise") or 0.0,
                       "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})
         cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16,
-                              "angle_weight": pick("angle_weight") or 1.0} | per_layer),
+                              "angle_weight": pick("angle_weight") or 1.0,
+                              "height_shifts_mm": tuple(pick("height_shifts_mm") or ())} | per_layer),
                           lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
         layer_dir = run if name == "model" else run / name

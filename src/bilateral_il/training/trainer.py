@@ -49,6 +49,10 @@ class TrainConfig:
     time_warps: tuple[float, ...] = ()
     """Deviation (option): also train on every training sequence replayed at these speed factors (e.g. 0.8, 1.25),
     so that a layer cannot tell where it is in the task from the time alone; () (the paper): none."""
+    height_shifts_mm: tuple[float, ...] = ()
+    """Deviation (option): also train on every training sequence with both tips moved up by each of these
+    heights (e.g. -12, 12; see `height_shifted`), so that a layer learns where the paper is from the contact
+    torques rather than from the three trained heights; () (the paper): none."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
@@ -65,6 +69,7 @@ class TrainConfig:
         if any(r <= 0 for r in self.time_warps):
             raise ValueError(f"time warps must be > 0, got {self.time_warps}")
         object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
+        object.__setattr__(self, "height_shifts_mm", tuple(float(h) for h in self.height_shifts_mm))
         if self.chunk is not None and self.chunk < 1:
             raise ValueError(f"chunk must be >= 1 or None, got {self.chunk}")
 
