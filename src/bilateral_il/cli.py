@@ -266,7 +266,7 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
                  "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_time_warps",
-                 "height_shifts_mm", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shifts_mm", *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -661,11 +661,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="deviation from the paper (option): also train a hierarchy's upper layer on each training "
                          "sequence replayed at these speed factors (e.g. 0.8,1.25), so that it reads where it is in "
                          "the task from the state, not from the time (default none)")
-    tr.add_argument("--height-shifts-mm", type=_heights_mm, default=None, metavar="MM,MM,...",
-                    help="deviation from the paper (option): also train every layer on each training sequence with "
-                         "both arms' tips moved up by these heights (e.g. -12,12; negative: down), joint angles by the "
-                         "arm's kinematics, velocities and torques as recorded, so that the model finds the paper by "
-                         "touch rather than by the trained heights (default none)")
+    tr.add_argument("--upper-height-shifts-mm", type=_heights_mm, default=None, metavar="MM,MM,...",
+                    help="deviation from the paper (option): also train a hierarchy's upper layer on each training "
+                         "sequence with both arms' tips moved up by these heights (e.g. -12,12; negative: down), joint "
+                         "angles by the arm's kinematics, velocities and torques as recorded, so that it finds the "
+                         "paper by touch rather than by the trained heights (default none)")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")

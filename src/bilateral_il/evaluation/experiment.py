@@ -215,7 +215,7 @@ RECIPES = {
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
     "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
-    "height-shift": Recipe(train={"height_shifts_mm": [-12.0, 12.0]}),
+    "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
 }
 
 
