@@ -136,6 +136,8 @@ def cmd_collect(args) -> int:
     reps = args.repetitions or default_repetitions(args.task, args.text)
     if not (np.isfinite(args.dart_force_n) and 0 <= args.dart_force_n <= 1.0):
         raise UsageError(f"--dart-force-n {args.dart_force_n} N is out of range: valid is 0 to 1 N")
+    if args.rest_s is not None and not (np.isfinite(args.rest_s) and 0 < args.rest_s <= 10.0):
+        raise UsageError(f"--rest-s {args.rest_s} s is out of range: valid is above 0 up to 10 s")
     if args.task == "write":
         if not args.heights:
             raise UsageError("--task write needs --heights MM,MM,... (valid: "
@@ -153,7 +155,7 @@ def cmd_collect(args) -> int:
     out = Path(args.out)
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
                                  args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
-                                 args.dart_force_n)
+                                 args.dart_force_n, args.rest_s)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -549,6 +551,9 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--dart-force-n", type=float, default=0.0,
                      help="Deviation (option): push the follower with a random force of this std [N] (< 2 Hz, in the "
                           "surface's plane) while the operator corrects, for recovery data (DART-style; default 0)")
+    col.add_argument("--rest-s", type=float, default=None,
+                     help="Deviation (option): how long the hand holds the pen still after the last lift [s] "
+                          "(default 0.5), so that a model learns to stop when the task is done")
     col.add_argument("--direct-teaching", action="store_true",
                      help="the hand moves the follower itself (gravity compensation only, no leader): a trajectory "
                           "for --drive-lower-with (the paper's experiment 3)")

@@ -102,3 +102,15 @@ def test_dart_perturbation_moves_the_follower_and_the_operator_corrects():
     verdict = judge_writing(task.frame.to_surface(pushed["tip_pos_m"]), pushed["normal_force_n"],
                             writing_letters("L", 1, OperatorStyle()))
     assert verdict["letters"][0]["segments"] == 1  # the operator still writes the letter
+
+
+def test_a_longer_rest_holds_the_pen_still_after_the_last_lift():
+    from bilateral_il.operator.collect import record_episode
+
+    task = Task("write", "L", paper_height_mm=45)
+    short, long = (record_episode(task, preset("sim"), np.random.default_rng(0), {}, rest_s=r) for r in (None, 2.5))
+    assert short.meta["rest_s"] == 0.5 and long.meta["rest_s"] == 2.5
+    assert long.duration_s - short.duration_s == pytest.approx(2.0, abs=0.002)
+    tip = long.sim["tip_pos"][-2000:]  # the added rest: the pen held lifted (the hand's tremor aside)
+    assert np.all(long.sim["normal_force"][-2000:] == 0) and tip[:, 2].min() > 0.045 + 0.005
+    assert np.abs(tip - tip.mean(axis=0)).max() < 0.003

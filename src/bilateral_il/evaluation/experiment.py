@@ -178,6 +178,8 @@ class Recipe:
     """Collect with DART-style pushes on the follower's tool (`bil collect --dart-force-n`)."""
     data_scale: int = 1
     """Demonstrations per condition, times the preset's."""
+    rest_s: float | None = None
+    """Collect with the hand holding still this long after the last lift (`bil collect --rest-s`; None: 0.5 s)."""
     lower_data_scale: int = 1
     """A hierarchy's lower layer trains on this many times the demonstrations of its upper layer."""
     train: dict = field(default_factory=dict)
@@ -194,8 +196,8 @@ class Recipe:
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.lower_data_scale, self.train, self.dagger_rounds) == \
-            (0.0, 1, 1, {}, 0)
+        return (self.dart_force_n, self.data_scale, self.rest_s, self.lower_data_scale, self.train,
+                self.dagger_rounds) == (0.0, 1, None, 1, {}, 0)
 
 
 RECIPES = {
@@ -216,6 +218,7 @@ RECIPES = {
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
     "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
     "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
+    "long-rest": Recipe(rest_s=2.5),
 }
 
 
@@ -233,7 +236,7 @@ def recipe(name: str) -> Recipe:
     out = Recipe()
     for r in (RECIPES[p] for p in parts):
         out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale,
-                     out.lower_data_scale * r.lower_data_scale, out.train | r.train, out.interpolate and r.interpolate,
+                     r.rest_s if r.rest_s is not None else out.rest_s, out.lower_data_scale * r.lower_data_scale, out.train | r.train, out.interpolate and r.interpolate,
                      max(out.upper_measure_every, r.upper_measure_every), max(out.dagger_rounds, r.dagger_rounds))
     return out
 
@@ -437,7 +440,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     datasets: dict[str, list] = {}
 
     def demonstrations(r: Recipe) -> tuple[Path, list | None]:
-        folder = "data" if (r.dart_force_n, r.data_scale) == (0.0, 1) else f"data-dart{r.dart_force_n:g}-x{r.data_scale}"
+        folder = "data" if (r.dart_force_n, r.data_scale, r.rest_s) == (0.0, 1, None) else \
+            f"data-dart{r.dart_force_n:g}-x{r.data_scale}" + ("" if r.rest_s is None else f"-rest{r.rest_s:g}")
         if lower_from is not None:
             return out / folder, None
         if folder not in datasets:
@@ -446,7 +450,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
-                        dart_force_n=r.dart_force_n)
+                        dart_force_n=r.dart_force_n, rest_s=r.rest_s)
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 
