@@ -4,6 +4,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -78,6 +79,17 @@ def test_per_layer_options_reach_only_their_layer(data, tmp_path, capsys):
     assert (upper["height_shifts_mm"], lower["height_shifts_mm"]) == ([-12.0, 12.0], [])
     sequences = {layer: json.loads((run / layer / "metrics.json").read_text())["train_sequences"] for layer in ("upper", "lower")}
     assert sequences["upper"] == 3 * sequences["lower"]  # each sequence and its two shifted copies
+
+
+def test_upper_goal_error_script(data, tmp_path):
+    run = tmp_path / "p1"
+    assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
+                 "--out", str(run), "--quiet"]) == 0
+    script = Path(__file__).parents[1] / "scripts" / "upper_goal_error.py"
+    r = subprocess.run([sys.executable, str(script), str(run), str(data)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().split("\n")
+    assert [line.split(" mm:")[0] for line in lines] == ["50", "40"] and all("height RMS" in line for line in lines)
 
 
 def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
