@@ -267,7 +267,7 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
-                 "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_time_warps",
+                 "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
                  "upper_height_shifts_mm", *TRAIN_SIZE_FLAGS)
 
 
@@ -310,7 +310,7 @@ def cmd_train(args) -> int:
         raise UsageError(f"--ar {ar} with --scheme f2l: F2L feeds nothing back (teacher forcing), so --ar must be 1")
     if model == "mtrnn" and scheme == "f2fl":
         raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
-    for name in ("goal_noise", "upper_input_noise", "upper_velocity_noise"):
+    for name in ("goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise"):
         if (pick(name) or 0.0) < 0:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
     if args.layer and model not in ("prop1", "prop2"):
@@ -662,6 +662,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "units) on a hierarchy's upper-layer inputs in training, targets unchanged (default 0)")
     tr.add_argument("--upper-velocity-noise", type=float, default=None, metavar="STD",
                     help="--upper-input-noise for the velocity inputs alone (default: --upper-input-noise)")
+    tr.add_argument("--upper-torque-noise", type=float, default=None, metavar="STD",
+                    help="--upper-input-noise for the torque inputs alone (default: --upper-input-noise)")
     tr.add_argument("--upper-time-warps", type=_rates, default=None, metavar="R,R,...",
                     help="deviation from the paper (option): also train a hierarchy's upper layer on each training "
                          "sequence replayed at these speed factors (e.g. 0.8,1.25), so that it reads where it is in "

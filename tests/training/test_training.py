@@ -170,6 +170,8 @@ def test_input_noise_per_slot_sets_velocities_apart():
     assert input_noise_std(model, TrainConfig(input_noise=0.1)).tolist() == pytest.approx([0.1] * 6)
     std = input_noise_std(model, TrainConfig(input_noise=0.1, velocity_input_noise=0.5))
     assert std.tolist() == pytest.approx([0.1, 0.5, 0.1] * 2)
+    std = input_noise_std(model, TrainConfig(input_noise=0.2, torque_input_noise=0.0))
+    assert std.tolist() == pytest.approx([0.2, 0.2, 0.0] * 2)  # angles, velocities noisy; contact torques clean
 
 
 def test_height_shift_lifts_both_tips_and_keeps_velocities_and_torques():

@@ -46,6 +46,9 @@ class TrainConfig:
     velocity_input_noise: float | None = None
     """The same for the velocity inputs alone (None: input_noise): the measured velocity is what differs most
     between a closed loop and the demonstrations."""
+    torque_input_noise: float | None = None
+    """The same for the torque inputs alone (None: input_noise): noise that hides the contact torques also hides
+    where the paper is."""
     time_warps: tuple[float, ...] = ()
     """Deviation (option): also train on every training sequence replayed at these speed factors (e.g. 0.8, 1.25),
     so that a layer cannot tell where it is in the task from the time alone; () (the paper): none."""
@@ -63,9 +66,9 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
             raise ValueError(f"epochs {self.epochs}, batch_size {self.batch_size} and checkpoint_every "
                              f"{self.checkpoint_every} must be >= 1")
-        if min(self.goal_noise, self.input_noise, self.velocity_input_noise or 0.0) < 0:
+        if min(self.goal_noise, self.input_noise, self.velocity_input_noise or 0.0, self.torque_input_noise or 0.0) < 0:
             raise ValueError(f"noise standard deviations must be >= 0, got goal {self.goal_noise}, input "
-                             f"{self.input_noise}, velocity {self.velocity_input_noise}")
+                             f"{self.input_noise}, velocity {self.velocity_input_noise}, torque {self.torque_input_noise}")
         if any(r <= 0 for r in self.time_warps):
             raise ValueError(f"time warps must be > 0, got {self.time_warps}")
         object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
@@ -119,9 +122,11 @@ def run_sequences(model: BilateralModel, batch: dict, ar: int, chunk: int | None
 
 
 def input_noise_std(model: BilateralModel, cfg: TrainConfig) -> np.ndarray | None:
-    """Per input slot: the training noise's standard deviation (velocity slots: index ≡ 1 mod 3), None if none."""
-    vel = cfg.input_noise if cfg.velocity_input_noise is None else cfg.velocity_input_noise
-    std = np.array([vel if c % 3 == 1 else cfg.input_noise for c in model.scheme.inputs], np.float32)
+    """Per input slot: the training noise's standard deviation (angle, velocity, torque slots: index ≡ 0, 1, 2
+    mod 3), None if none."""
+    pick = lambda std: cfg.input_noise if std is None else std  # noqa: E731
+    by_kind = (cfg.input_noise, pick(cfg.velocity_input_noise), pick(cfg.torque_input_noise))
+    std = np.array([by_kind[c % 3] for c in model.scheme.inputs], np.float32)
     return std if std.any() else None
 
 
