@@ -44,6 +44,8 @@ def test_write_b_end_to_end_and_resume(tmp_path):
         assert m["train_seconds"] > 0 and (out / "runs" / key / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / key)
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
+    assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
+    assert results["methods"][found]["data"] == str(out / "data-dart0-x1-rest2.5")  # demonstrations that rest longer
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report
@@ -90,6 +92,8 @@ def test_recipes_combine():
     lower = recipe("lower-x4+lower-aw")
     assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
     assert not lower.run_time_only and not recipe("dagger").run_time_only
+    rest = recipe("long-rest+lower-x4")
+    assert rest.rest_s == 2.5 and rest.lower_data_scale == 4 and not rest.run_time_only and recipe("paper").rest_s is None
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):

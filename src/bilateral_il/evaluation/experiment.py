@@ -222,7 +222,7 @@ RECIPES = {
 }
 
 
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest"
 """Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
 hierarchies when --recipes is not given."""
 
