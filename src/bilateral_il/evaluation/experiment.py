@@ -624,6 +624,39 @@ def _ar_study(s: dict) -> list[str]:
     return lines + ["", verdict]
 
 
+def _hierarchy_claims(s: dict) -> list[str]:
+    """The paper's experiment-2 claims in words: the hierarchies succeed at least as often as the baselines, and
+    train in <= 1/20 of MTRNN's and CW-RNN's wall time; or by how much they miss, and whether the baselines
+    converged at all (a budget-stopped baseline's time is a lower bound, not its training time)."""
+    paper = {k: r for k, r in s["methods"].items() if "+" not in k}
+    hierarchies = {k: r for k, r in paper.items() if k.split("-")[0] in HIERARCHIES}
+    baselines = {k: r for k, r in paper.items() if k.split("-")[0] in ("mtrnn", "cwrnn")}
+    if not hierarchies or not baselines:
+        return []
+    cols = s["conditions"]["trained"] + s["conditions"]["held_out"]
+    mean = lambda r: sum(r["success_rate"][c] for c in cols) / len(cols)  # noqa: E731
+    best_h = max(hierarchies, key=lambda k: mean(hierarchies[k]))
+    best_b = max(baselines, key=lambda k: mean(baselines[k]))
+    lines = ["", "## The hierarchies against MTRNN and CW-RNN (the paper's experiment 2)", "",
+             f"- Success over all conditions: best hierarchy {best_h} {_pct(mean(hierarchies[best_h]))}, best of "
+             f"MTRNN and CW-RNN {best_b} {_pct(mean(baselines[best_b]))}: "
+             + ("none succeeds, so there is nothing to compare." if mean(hierarchies[best_h]) == mean(baselines[best_b]) == 0
+                else "the hierarchies succeed at least as often." if mean(hierarchies[best_h]) >= mean(baselines[best_b])
+                else "the hierarchies succeed less often.")]
+    for h, hr in hierarchies.items():
+        for b, br in baselines.items():
+            ratio = hr["train_seconds"] / br["train_seconds"]
+            stopped = any(e["budget_stopped"] for e in br["epochs"].values())
+            e = next(iter(br["epochs"].values()))
+            lines.append(f"- {h} / {b} training time: {hr['train_seconds']:.0f} s / {br['train_seconds']:.0f} s = "
+                         f"{ratio:.2g} (the paper: <= 1/20 = 0.05). " +
+                         (f"{b} stopped at its time budget after {e['trained']} of {e['planned']} epochs (validation "
+                          f"loss {br['val_loss'] / br['hold_baseline_val_loss']:.3g}x that of holding still), so its time "
+                          "to converge is not measured here: `bil bench --train-cost` measures it."
+                          if stopped else "Both ran their planned epochs."))
+    return lines
+
+
 def report_markdown(s: dict) -> str:
     trained, held = s["conditions"]["trained"], s["conditions"]["held_out"]
     cols = sorted(trained + held, key=float, reverse=True)
@@ -655,7 +688,7 @@ def report_markdown(s: dict) -> str:
                            for n, e in r["epochs"].items())
         lines.append(f"| {key} | {r['train_seconds']:.0f} | {epochs} | {r['val_loss']:.3g} | "
                      f"{r['hold_baseline_val_loss']:.3g} |")
-    lines += _ar_study(s)
+    lines += _ar_study(s) + _hierarchy_claims(s)
     paper = s.get("paper") or {}
     if paper:
         lines += ["", "## The paper's numbers (real rig, RTX 2080 SUPER)", ""]
