@@ -50,7 +50,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report
     assert "## Autoregressive number" in report and "AR 20 " in report
-    assert "## The hierarchies against MTRNN and CW-RNN" in report and "prop1-f2fl / cwrnn-f2fl training time" in report
+    assert "## The hierarchies against MTRNN and CW-RNN" in report and "Training time against cwrnn-f2fl" in report
     assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
     assert (out / "figures" / "loss-prop1-f2fl-upper.png").exists()
     mtimes = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")}

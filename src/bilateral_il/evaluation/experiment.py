@@ -643,17 +643,17 @@ def _hierarchy_claims(s: dict) -> list[str]:
              + ("none succeeds, so there is nothing to compare." if mean(hierarchies[best_h]) == mean(baselines[best_b]) == 0
                 else "the hierarchies succeed at least as often." if mean(hierarchies[best_h]) >= mean(baselines[best_b])
                 else "the hierarchies succeed less often.")]
-    for h, hr in hierarchies.items():
-        for b, br in baselines.items():
-            ratio = hr["train_seconds"] / br["train_seconds"]
-            stopped = any(e["budget_stopped"] for e in br["epochs"].values())
-            e = next(iter(br["epochs"].values()))
-            lines.append(f"- {h} / {b} training time: {hr['train_seconds']:.0f} s / {br['train_seconds']:.0f} s = "
-                         f"{ratio:.2g} (the paper: <= 1/20 = 0.05). " +
-                         (f"{b} stopped at its time budget after {e['trained']} of {e['planned']} epochs (validation "
-                          f"loss {br['val_loss'] / br['hold_baseline_val_loss']:.3g}x that of holding still), so its time "
-                          "to converge is not measured here: `bil bench --train-cost` measures it."
-                          if stopped else "Both ran their planned epochs."))
+    seconds = sorted(r["train_seconds"] for r in hierarchies.values())
+    for b, br in baselines.items():
+        stopped = any(e["budget_stopped"] for e in br["epochs"].values())
+        e = next(iter(br["epochs"].values()))
+        lines.append(f"- Training time against {b} ({br['train_seconds']:.0f} s): the hierarchies {seconds[0]:.0f}-"
+                     f"{seconds[-1]:.0f} s, {seconds[0] / br['train_seconds']:.2g}-{seconds[-1] / br['train_seconds']:.2g} "
+                     "of it (the paper: <= 1/20 = 0.05). " +
+                     (f"{b} stopped at its time budget after {e['trained']} of {e['planned']} epochs (validation "
+                      f"loss {br['val_loss'] / br['hold_baseline_val_loss']:.3g}x that of holding still), so its time "
+                      "to converge is not measured here: `bil bench --train-cost` measures it."
+                      if stopped else f"{b} ran its planned epochs."))
     return lines
 
 
