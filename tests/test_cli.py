@@ -21,6 +21,15 @@ def test_help_and_version():
     assert "--paper-height-mm" in bil("demo", "--help").stdout
 
 
+def test_experiment_help_lists_every_recipe_and_the_default():
+    from bilateral_il.evaluation.experiment import FOUND_RECIPE, RECIPES
+
+    text = " ".join(bil("experiment", "--help").stdout.split()).replace("- ", "-")  # argparse wraps lines, also at hyphens
+    assert FOUND_RECIPE in text, "the --recipes help names another default"
+    missing = [name for name in RECIPES if name not in text]
+    assert not missing, f"--recipes help lacks {missing}"
+
+
 def test_demo_writes_png_and_json(tmp_path, capsys):
     assert main(["demo", "--text", "L", "--paper-height-mm", "45", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "ink.png").read_bytes()[:4] == b"\x89PNG"

@@ -820,10 +820,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "none)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
-                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw, the "
-                         "best found so far): paper, residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, "
-                         "upper-b8, angle-weight, lower-aw, upper-noise, time-warp, goal-noise, dagger, "
-                         "measure-every-5 (run time), or combinations such as upper-noise+measure-every-5; results "
+                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+"
+                         "upper-shift+long-rest, the best found so far): paper, residual, dart, more-data, lower-x4, "
+                         "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
+                         "long-rest, time-warp, goal-noise, dagger, measure-every-5 (run time), or combinations such "
+                         "as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
