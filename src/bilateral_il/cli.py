@@ -823,7 +823,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+"
                          "upper-shift+long-rest, the best found so far): paper, residual, dart, more-data, lower-x4, "
                          "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
-                         "long-rest, time-warp, goal-noise, dagger, measure-every-5 (run time), or combinations such "
+                         "long-rest, upper-e200, upper-select (4 upper layers, the one whose closed-loop rollouts at the trained "
+                         "conditions pass most kept), time-warp, goal-noise, dagger, measure-every-5 (run time), or "
+                         "combinations such "
                          "as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")

@@ -95,6 +95,9 @@ def test_recipes_combine():
     assert not lower.run_time_only and not recipe("dagger").run_time_only
     rest = recipe("long-rest+lower-x4")
     assert rest.rest_s == 2.5 and rest.lower_data_scale == 4 and not rest.run_time_only and recipe("paper").rest_s is None
+    select = recipe("upper-select+upper-e200+lower-x4")
+    assert select.upper_candidates == 4 and select.train == {"upper_epochs": 200} and select.lower_data_scale == 4
+    assert not select.run_time_only and recipe("paper").upper_candidates == 1
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):
@@ -132,4 +135,34 @@ def test_a_dagger_recipe_refines_the_upper_layer_and_counts_its_rollouts(tmp_pat
     assert m["train_seconds"] == pytest.approx(upper["train_seconds"] + lower["train_seconds"] + rollouts)
     mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
     run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["dagger"])
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes  # resumed: nothing retrained
+
+
+def test_upper_select_keeps_the_candidate_whose_rollouts_pass_most(tmp_path, monkeypatch):
+    import bilateral_il.evaluation.experiment as experiment
+    from bilateral_il.evaluation.select import SELECTION_SEED_OFFSET
+
+    monkeypatch.setattr(experiment, "SELECTION_TRIALS", 1)  # 1 rollout per trained height and candidate
+    out = tmp_path / "select"
+    results = run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["upper-select"])
+    (m,) = results["methods"].values()
+    run = out / "runs" / "prop1-f2fl+upper-select"
+    log = json.loads((run / "selection.json").read_text())
+    assert [c["seed"] for c in log["candidates"]] == [2, 3, 4, 5] and all(c["trials"] == 3 for c in log["candidates"])
+    best = max(log["candidates"], key=lambda c: (c["successes"], c["letters_ok"], -c["seed"]))
+    assert log["kept_seed"] == best["seed"]
+    kept = run / "candidates" / f"seed-{best['seed']}" / "upper"
+    assert (run / "upper" / "last.pt").read_bytes() == (kept / "last.pt").read_bytes()
+    assert json.loads((run / "upper" / "config.json").read_text())["train"]["seed"] == best["seed"]
+    for c in log["candidates"]:  # each candidate rolled out with the run's own lower layer, on the selection's trials
+        cand = run / "candidates" / f"seed-{c['seed']}"
+        assert (cand / "lower" / "last.pt").read_bytes() == (run / "lower" / "last.pt").read_bytes()
+        rollouts = json.loads((cand / "select" / "eval_info.json").read_text())["per_episode"]
+        assert {e["seed"][0] for e in rollouts} == {2 + SELECTION_SEED_OFFSET}
+        assert {e["condition"]["paper_height_mm"] for e in rollouts} == {20.0, 45.0, 70.0}  # trained heights only
+    lower = json.loads((run / "lower" / "metrics.json").read_text())
+    every = sum(c["train_seconds"] + c["rollout_seconds"] for c in log["candidates"])
+    assert m["train_seconds"] == pytest.approx(lower["train_seconds"] + every)
+    mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
+    run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["upper-select"])
     assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes  # resumed: nothing retrained

@@ -30,6 +30,7 @@ from ..operator.collect import collect, default_repetitions
 from ..training.runs import HIERARCHIES, train_run
 from .dagger import dagger
 from .evaluate import condition_key, evaluate
+from .select import select_upper
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
 HELD_OUT = {"write": (60.0, 35.0), "wipe": (5.0, 15.0)}
@@ -192,12 +193,15 @@ class Recipe:
     dagger_rounds: int = 0
     """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
     epochs each, clock labels)."""
+    upper_candidates: int = 1
+    """A hierarchy trains this many upper layers (seeds seed, seed + 1, …) and keeps the one whose closed-loop
+    rollouts at the trained conditions pass most (evaluation/select.py)."""
 
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
         return (self.dart_force_n, self.data_scale, self.rest_s, self.lower_data_scale, self.train,
-                self.dagger_rounds) == (0.0, 1, None, 1, {}, 0)
+                self.dagger_rounds, self.upper_candidates) == (0.0, 1, None, 1, {}, 0, 1)
 
 
 RECIPES = {
@@ -219,7 +223,12 @@ RECIPES = {
     "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
     "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
     "long-rest": Recipe(rest_s=2.5),
+    "upper-e200": Recipe(train={"upper_epochs": 200}),
+    "upper-select": Recipe(upper_candidates=4),
 }
+
+SELECTION_TRIALS = 3
+"""Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
 
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest"
@@ -237,7 +246,8 @@ def recipe(name: str) -> Recipe:
     for r in (RECIPES[p] for p in parts):
         out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale,
                      r.rest_s if r.rest_s is not None else out.rest_s, out.lower_data_scale * r.lower_data_scale, out.train | r.train, out.interpolate and r.interpolate,
-                     max(out.upper_measure_every, r.upper_measure_every), max(out.dagger_rounds, r.dagger_rounds))
+                     max(out.upper_measure_every, r.upper_measure_every), max(out.dagger_rounds, r.dagger_rounds),
+                     max(out.upper_candidates, r.upper_candidates))
     return out
 
 
@@ -305,11 +315,16 @@ def _history(layer: Path) -> list[dict]:
 
 
 def _train_seconds(run: Path) -> float:
-    """Every layer's training time, and DAgger's rollouts (its fine-tuning is in the upper layer's)."""
+    """Every layer's training time, DAgger's rollouts (its fine-tuning is in the upper layer's), and for a selected
+    upper layer every candidate's training and rollouts instead of the kept one's training alone."""
     dagger_log = run / "upper" / "dagger" / "rounds.json"
     rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
-    return rollouts + float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"]
-                                for d in _layers(run).values()))
+    layers = _layers(run)
+    selection = run / "selection.json"
+    if selection.exists():
+        rollouts += json.loads(selection.read_text())["seconds"]
+        layers.pop("upper")
+    return rollouts + float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers.values()))
 
 
 def _epochs(run: Path) -> dict:
@@ -479,12 +494,16 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             if tune:
                 settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
             if not _trained(run, settings, m.model in HIERARCHIES):
-                if chosen.lower_data_scale > 1 and m.model in HIERARCHIES:  # each layer on its own demonstrations
-                    lower_data, lower_episodes = lower_demonstrations(chosen)
-                    train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
-                              layer="upper")
+                if m.model in HIERARCHIES and (chosen.lower_data_scale > 1 or chosen.upper_candidates > 1):
+                    lower_data, lower_episodes = lower_demonstrations(chosen)  # each layer on its own demonstrations
                     train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
                               progress=progress, layer="lower")
+                    if chosen.upper_candidates > 1:
+                        select_upper(run, episodes, m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
+                                     SELECTION_TRIALS, str(data), progress)
+                    else:
+                        train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
+                                  layer="upper")
                 else:
                     train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
                               **_shared_lower(out / "runs" / m.key, run, chosen, settings, m.model in HIERARCHIES))
