@@ -71,11 +71,11 @@ def test_per_layer_options_reach_only_their_layer(data, tmp_path, capsys):
     run = tmp_path / "p1"
     assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
                  "--lower-angle-weight", "10", "--upper-input-noise", "0.2", "--upper-batch-size", "8",
-                 "--upper-height-shifts-mm=-12,12", "--out", str(run), "--quiet"]) == 0
+                 "--lower-input-noise", "0.05", "--upper-height-shifts-mm=-12,12", "--out", str(run), "--quiet"]) == 0
     capsys.readouterr()
     upper, lower = (json.loads((run / layer / "config.json").read_text())["train"] for layer in ("upper", "lower"))
     assert (upper["angle_weight"], upper["input_noise"], upper["batch_size"]) == (1.0, 0.2, 8)
-    assert (lower["angle_weight"], lower["input_noise"], lower["batch_size"]) == (10.0, 0.0, 16)
+    assert (lower["angle_weight"], lower["input_noise"], lower["batch_size"]) == (10.0, 0.05, 16)
     assert (upper["height_shifts_mm"], lower["height_shifts_mm"]) == ([-12.0, 12.0], [])
     sequences = {layer: json.loads((run / layer / "metrics.json").read_text())["train_sequences"] for layer in ("upper", "lower")}
     assert sequences["upper"] == 3 * sequences["lower"]  # each sequence and its two shifted copies
@@ -111,6 +111,7 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "prop1", "--scheme", "f2l"], ["F2FL or FL2FL"]),
     (["--model", "lstm", "--modules", "4"], ["--modules", "does not apply"]),
     (["--model", "prop1", "--upper-input-noise", "-0.1"], ["--upper-input-noise -0.1", ">= 0"]),
+    (["--model", "prop1", "--lower-input-noise", "-0.1"], ["--lower-input-noise -0.1", ">= 0"]),
     (["--model", "prop1", "--upper-time-warps", "0.8,0"], ["--upper-time-warps", "> 0"]),
     (["--model", "prop1", "--upper-height-shifts-mm", "12,up"], ["--upper-height-shifts-mm", "heights in mm"]),
 ])

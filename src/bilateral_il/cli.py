@@ -267,7 +267,7 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
-                 "upper_grid_phases", "goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
+                 "upper_grid_phases", "goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
                  "upper_height_shifts_mm", *TRAIN_SIZE_FLAGS)
 
 
@@ -310,7 +310,7 @@ def cmd_train(args) -> int:
         raise UsageError(f"--ar {ar} with --scheme f2l: F2L feeds nothing back (teacher forcing), so --ar must be 1")
     if model == "mtrnn" and scheme == "f2fl":
         raise UsageError("--model mtrnn --scheme f2fl: MTRNN needs equal input and output sizes; use f2l or fl2fl")
-    for name in ("goal_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise"):
+    for name in ("goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise"):
         if (pick(name) or 0.0) < 0:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
     if args.layer and model not in ("prop1", "prop2"):
@@ -657,6 +657,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="deviation from the paper (option): train a hierarchy's lower layer on its goals plus "
                          "Gaussian noise of this standard deviation (normalised units), one draw per refresh period, "
                          "so that it tolerates an upper layer's errors (default 0: the true goals)")
+    tr.add_argument("--lower-input-noise", type=float, default=None, metavar="STD",
+                    help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
+                         "units) on a hierarchy's lower-layer state inputs in training (not its goals), targets "
+                         "unchanged (default 0)")
     tr.add_argument("--upper-input-noise", type=float, default=None, metavar="STD",
                     help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
                          "units) on a hierarchy's upper-layer inputs in training, targets unchanged (default 0)")
@@ -824,7 +828,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "upper-shift+long-rest, the best found so far): paper, residual, dart, more-data, lower-x4, "
                          "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
                          "long-rest, upper-e200, upper-select (4 upper layers, the one whose closed-loop rollouts at the trained "
-                         "conditions pass most kept), time-warp, goal-noise, dagger, measure-every-5 (run time), or "
+                         "conditions pass most kept), time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such "
                          "as upper-noise+measure-every-5; results "
                          "are keyed <method>+<recipe>")

@@ -160,6 +160,7 @@ def test_upper_select_keeps_the_candidate_whose_rollouts_pass_most(tmp_path, mon
         rollouts = json.loads((cand / "select" / "eval_info.json").read_text())["per_episode"]
         assert {e["seed"][0] for e in rollouts} == {2 + SELECTION_SEED_OFFSET}
         assert {e["condition"]["paper_height_mm"] for e in rollouts} == {20.0, 45.0, 70.0}  # trained heights only
+        assert {e["checkpoint"] for e in rollouts} == set(m["checkpoints"]) == {log["lower_checkpoint"]}
     lower = json.loads((run / "lower" / "metrics.json").read_text())
     every = sum(c["train_seconds"] + c["rollout_seconds"] for c in log["candidates"])
     assert m["train_seconds"] == pytest.approx(lower["train_seconds"] + every)

@@ -216,6 +216,7 @@ RECIPES = {
     "upper-b8": Recipe(train={"upper_batch_size": 8}),
     "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
+    "lower-noise": Recipe(train={"lower_input_noise": 0.2}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
@@ -498,9 +499,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                     lower_data, lower_episodes = lower_demonstrations(chosen)  # each layer on its own demonstrations
                     train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
                               progress=progress, layer="lower")
-                    if chosen.upper_candidates > 1:
+                    if chosen.upper_candidates > 1:  # rolled out with the lower checkpoint the evaluation runs
+                        lower_ckpt = None if preset.selection > 1 else \
+                            selected_checkpoints(_history(run / "lower"), preset.checkpoint_every, 1)[0]
                         select_upper(run, episodes, m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
-                                     SELECTION_TRIALS, str(data), progress)
+                                     SELECTION_TRIALS, str(data), lower_ckpt, progress)
                     else:
                         train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
                                   layer="upper")

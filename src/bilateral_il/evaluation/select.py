@@ -34,12 +34,14 @@ class SelectionError(ValueError):
     """A run whose upper layer cannot be selected as asked; the message says why."""
 
 
-def _score(cand: Path, conditions: list[dict], trials: int, seed: int, gains: Gains, progress: bool) -> dict:
+def _score(cand: Path, conditions: list[dict], trials: int, seed: int, gains: Gains, lower_checkpoint: int | None,
+           progress: bool) -> dict:
     path = cand / "select" / "score.json"
     if path.exists():
         return json.loads(path.read_text())
     t0 = time.perf_counter()
-    info = evaluate(cand, conditions, trials, seed + SELECTION_SEED_OFFSET, cand / "select", gains, progress=progress)
+    info = evaluate(cand, conditions, trials, seed + SELECTION_SEED_OFFSET, cand / "select", gains, [lower_checkpoint],
+                    progress=progress)
     rows = info["per_episode"]
     score = {"successes": sum(e["success"] for e in rows), "trials": len(rows),
              "letters_ok": sum(e["judge"].get("letters_ok", 0) for e in rows),
@@ -50,10 +52,12 @@ def _score(cand: Path, conditions: list[dict], trials: int, seed: int, gains: Ga
 
 
 def select_upper(run: Path, episodes, model: str, scheme: str, settings: dict, candidates: int, gains: Gains,
-                 seed: int = 0, trials: int = 3, data_source: str = "", progress: bool = True) -> dict:
+                 seed: int = 0, trials: int = 3, data_source: str = "", lower_checkpoint: int | None = None,
+                 progress: bool = True) -> dict:
     """RUN must hold a trained lower layer. Trains upper layers at seeds seed … seed + candidates − 1 (with
     `settings`, as `train_run` reads them) into RUN/candidates, scores each by `trials` perturbed rollouts per
-    trained condition, copies the best into RUN/upper and returns what RUN/selection.json holds."""
+    trained condition with the lower layer at `lower_checkpoint` (None: its last epoch; the evaluation's choice),
+    copies the best into RUN/upper and returns what RUN/selection.json holds."""
     run = Path(run)
     log_path = run / "selection.json"
     if log_path.exists():
@@ -71,7 +75,8 @@ def select_upper(run: Path, episodes, model: str, scheme: str, settings: dict, c
             train_run(cand, episodes, model, scheme, settings, s, data_source, progress=progress, layer="upper")
         conditions = run_task(cand)["trained_conditions"]
         train_s = json.loads((cand / "upper" / "metrics.json").read_text())["train_seconds"]
-        scored.append({"seed": s, "train_seconds": train_s} | _score(cand, conditions, trials, seed, gains, progress))
+        scored.append({"seed": s, "train_seconds": train_s} | _score(cand, conditions, trials, seed, gains, lower_checkpoint,
+                                                                            progress))
     best = max(scored, key=lambda c: (c["successes"], c["letters_ok"], -c["seed"]))
     tmp = run / "upper.selecting"
     if tmp.exists():
@@ -80,7 +85,8 @@ def select_upper(run: Path, episodes, model: str, scheme: str, settings: dict, c
     if (run / "upper").exists():
         shutil.rmtree(run / "upper")
     tmp.rename(run / "upper")
-    log = {"kept_seed": best["seed"], "trials_per_condition": trials, "candidates": scored,
+    log = {"kept_seed": best["seed"], "trials_per_condition": trials, "lower_checkpoint": lower_checkpoint,
+           "candidates": scored,
            "seconds": sum(c["train_seconds"] + c["rollout_seconds"] for c in scored)}
     write_json(log_path, log)
     return log

@@ -243,7 +243,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
     checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight, upper_grid_phases,
-    goal_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm, max_train_seconds (per layer), hidden, …,
+    goal_noise, lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm, max_train_seconds (per layer), hidden, …,
     upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -268,7 +268,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                       "torque_input_noise": pick("upper_torque_noise"),
                       "time_warps": tuple(pick("upper_time_warps") or ()),
                       "height_shifts_mm": tuple(pick("upper_height_shifts_mm") or ())},
-            "lower": {"goal_noise": pick("goal_noise") or 0.0,
+            "lower": {"goal_noise": pick("goal_noise") or 0.0, "input_noise": pick("lower_input_noise") or 0.0,
                       "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})
         cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16,
                               "angle_weight": pick("angle_weight") or 1.0} | per_layer),
