@@ -466,7 +466,7 @@ def cmd_experiment(args) -> int:
                                  args.gains, args.lower_from and Path(args.lower_from), args.tune,
                                  args.methods.split(",") if args.methods else None,
                                  args.recipes.split(",") if args.recipes else None,
-                                 args.trials, args.train_budget_s)
+                                 args.trials, args.train_budget_s, args.epochs)
     except (ExperimentError, RunError, PolicyError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
@@ -818,6 +818,10 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--methods", help="only these methods, by key (e.g. prop1-f2fl,lstm-f2fl-ar20)")
     ex.add_argument("--trials", type=_positive_int, default=None,
                     help="perturbed trials per condition and checkpoint (default the preset's: quick 3, standard 10)")
+    ex.add_argument("--epochs", type=_positive_int, default=None,
+                    help="epochs of the flat models and of a hierarchy's lower layer (default the preset's: quick 30, "
+                         "standard 150, paper 300); with --train-budget-s, e.g. to give the baselines the "
+                         "hierarchy's training time")
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
                     help="training seconds per layer; a method still short of its epochs stops at the first epoch "
                          "past it and is reported so (default the preset's: quick 100, standard 150, paper 250; 0: "
@@ -825,7 +829,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+"
-                         "upper-shift+long-rest, the best found so far): paper, residual, dart, more-data, lower-x4, "
+                         "upper-shift+long-rest+lower-noise, the best found so far): paper, residual, dart, more-data, lower-x4, "
                          "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
                          "long-rest, upper-e200, upper-select (4 upper layers, the one whose closed-loop rollouts at the trained "
                          "conditions pass most kept), time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "

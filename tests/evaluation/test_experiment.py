@@ -45,6 +45,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
         assert m["run_dir"] == str(out / "runs" / key)
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
+    assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
     assert results["methods"][found]["data"] == str(out / "data-dart0-x1-rest2.5")  # demonstrations that rest longer
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
@@ -167,3 +168,12 @@ def test_upper_select_keeps_the_candidate_whose_rollouts_pass_most(tmp_path, mon
     mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
     run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["upper-select"])
     assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes  # resumed: nothing retrained
+
+
+def test_epochs_override_the_presets(tmp_path):
+    out = tmp_path / "epochs"
+    results = run_experiment("write-b", TINY, out, seed=1, progress=False, only=["lstm-f2fl-ar1"], recipes=["paper"],
+                             epochs=3)
+    (m,) = results["methods"].values()
+    assert m["epochs"]["model"] == {"trained": 3, "planned": 3, "budget_stopped": False} and TINY.epochs != 3
+    assert json.loads((out / "experiment.json").read_text())["preset_settings"]["epochs"] == 3

@@ -232,7 +232,7 @@ SELECTION_TRIALS = 3
 """Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
 
 
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise"
 """Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
 hierarchies when --recipes is not given."""
 
@@ -381,7 +381,7 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
                    tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
-                   trials: int | None = None, train_budget_s: float | None = None) -> dict:
+                   trials: int | None = None, train_budget_s: float | None = None, epochs: int | None = None) -> dict:
     """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
     methods by key; `recipes` runs each method under each of these recipes (the ablation of issue 6); None runs
     every method under the paper's recipe and the hierarchies also under FOUND_RECIPE."""
@@ -396,6 +396,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     experiment = EXPERIMENTS[name]
     if trials is not None:
         preset = replace(preset, trials=trials)
+    if epochs is not None:
+        preset = replace(preset, epochs=epochs)
     if train_budget_s is not None:  # 0: no budget
         preset = replace(preset, train_budget_s=train_budget_s or None)
     methods = experiment.methods(preset.methods)
