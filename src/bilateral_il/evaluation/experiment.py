@@ -501,7 +501,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                     lower_data, lower_episodes = lower_demonstrations(chosen)  # each layer on its own demonstrations
                     train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
                               progress=progress, layer="lower")
-                    if chosen.upper_candidates > 1:  # rolled out with the lower checkpoint the evaluation runs
+                    # Candidates roll out with the lower checkpoint the evaluation runs, at their last upper epoch
+                    # (the paper preset then evaluates E_med ± 2Δ of the kept upper layer).
+                    if chosen.upper_candidates > 1:
                         lower_ckpt = None if preset.selection > 1 else \
                             selected_checkpoints(_history(run / "lower"), preset.checkpoint_every, 1)[0]
                         select_upper(run, episodes, m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
