@@ -833,9 +833,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
                          "long-rest, upper-e200, upper-select (4 upper layers, the one whose closed-loop rollouts at the trained "
                          "conditions pass most kept), time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
-                         "combinations such "
-                         "as upper-noise+measure-every-5; results "
-                         "are keyed <method>+<recipe>")
+                         "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

@@ -315,6 +315,14 @@ def _history(layer: Path) -> list[dict]:
     return torch.load(layer / "last.pt", weights_only=False)["history"]
 
 
+def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str, list[int]]:
+    """The layer whose checkpoints the evaluation tests ("upper" with on_upper, the paper's selection; else "lower"
+    or "model") and those checkpoints."""
+    layers = _layers(run)
+    name = "upper" if on_upper else list(layers)[-1]
+    return name, selected_checkpoints(_history(layers[name]), preset.checkpoint_every, preset.selection)
+
+
 def _train_seconds(run: Path) -> float:
     """Every layer's training time, DAgger's rollouts (its fine-tuning is in the upper layer's), and for a selected
     upper layer every candidate's training and rollouts instead of the kept one's training alone."""
@@ -502,10 +510,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                     train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
                               progress=progress, layer="lower")
                     # Candidates roll out with the lower checkpoint the evaluation runs, at their last upper epoch
-                    # (the paper preset then evaluates E_med ± 2Δ of the kept upper layer).
+                    # (the paper preset then evaluates E_med ± 2Δ of the kept upper layer, the lower at its last).
                     if chosen.upper_candidates > 1:
-                        lower_ckpt = None if preset.selection > 1 else \
-                            selected_checkpoints(_history(run / "lower"), preset.checkpoint_every, 1)[0]
+                        lower_ckpt = None if preset.selection > 1 else _tested_checkpoints(run, preset, False)[1][0]
                         select_upper(run, episodes, m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
                                      SELECTION_TRIALS, str(data), lower_ckpt, progress)
                     else:
@@ -527,10 +534,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
         # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
         # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
-        layers = _layers(run)
-        on_upper = preset.selection > 1 and trajectories is None and "upper" in layers
-        selected = "upper" if on_upper else list(layers)[-1]  # upper, lower or model
-        ckpts = selected_checkpoints(_history(layers[selected]), preset.checkpoint_every, preset.selection)
+        on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
+        selected, ckpts = _tested_checkpoints(run, preset, on_upper)
         eval_dir = out / "eval" / key_
         if trajectories is None:
             info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,

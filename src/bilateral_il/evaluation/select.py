@@ -2,11 +2,11 @@
 by their validation loss).
 
 The upper layer's seed moves closed-loop success as much as any recipe does (one recipe, upper seeds 0-4, the same
-lower layer and trials: 19, 3, 4 and 4 of 30), and its one-step validation loss does not tell which seed writes.
+lower layer and trials: 19, 18, 3, 4 and 4 of 30), and its one-step validation loss does not tell which seed writes.
 So: train K upper layers that differ only in their seed (initialisation, batch order, validation split), roll each
 out with the run's lower layer on the perturbed simulator at the trained conditions, and keep the one that passes
 the most trials (then the most letters; then the first seed). The rollouts draw their perturbations from their own
-seed sequence, never one of `bil eval`'s.
+seed (SELECTION_SEED_OFFSET), not the evaluation's.
 
 RUN/candidates/seed-S/   candidate S: its upper layer, a copy of the run's lower layer, its rollouts in select/
 RUN/selection.json       each candidate's score and the seed kept; RUN/upper is a copy of that candidate's upper
