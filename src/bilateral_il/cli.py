@@ -268,7 +268,7 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
                  "upper_grid_phases", "goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
-                 "upper_height_shifts_mm", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shifts_mm", "upper_ensemble", *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -313,6 +313,11 @@ def cmd_train(args) -> int:
     for name in ("goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise"):
         if (pick(name) or 0.0) < 0:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
+    ensemble = pick("upper_ensemble", 1)
+    if ensemble < 1:
+        raise UsageError(f"--upper-ensemble {ensemble}: the number of upper layers must be >= 1")
+    if ensemble > 1 and model not in ("prop1", "prop2"):
+        raise UsageError(f"--upper-ensemble applies to prop1 and prop2, not --model {model}")
     if args.layer and model not in ("prop1", "prop2"):
         raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
     if args.lower_from and model not in ("prop1", "prop2"):
@@ -466,7 +471,7 @@ def cmd_experiment(args) -> int:
                                  args.gains, args.lower_from and Path(args.lower_from), args.tune,
                                  args.methods.split(",") if args.methods else None,
                                  args.recipes.split(",") if args.recipes else None,
-                                 args.trials, args.train_budget_s, args.epochs)
+                                 args.trials, args.train_budget_s, args.epochs, args.jobs)
     except (ExperimentError, RunError, PolicyError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"report": str(Path(args.out) / "report.md"), "results": str(Path(args.out) / "results.json"),
@@ -677,6 +682,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "sequence with both arms' tips moved up by these heights (e.g. -12,12; negative: down), joint "
                          "angles by the arm's kinematics, velocities and torques as recorded, so that it finds the "
                          "paper by touch rather than by the trained heights (default none)")
+    tr.add_argument("--upper-ensemble", type=int, default=None, metavar="K",
+                    help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
+                         "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "
+                         "(default 1)")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")
@@ -829,11 +838,16 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+"
-                         "upper-shift+long-rest+lower-noise, the best found so far): paper, residual, dart, more-data, lower-x4, "
-                         "hold, lower-ar5, upper-ar1, upper-b8, angle-weight, lower-aw, upper-noise, upper-shift, "
-                         "long-rest, upper-e200, upper-select (4 upper layers, the one whose closed-loop rollouts at the trained "
-                         "conditions pass most kept), time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
+                         "upper-shift+long-rest+lower-noise+upper-ens4+upper-e75, the best found so far): paper, "
+                         "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
+                         "lower-aw, upper-noise, upper-shift, long-rest, upper-e200, upper-e75 (75 %% of the preset's "
+                         "upper epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
+                         "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
+                         "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
+    ex.add_argument("--jobs", type=_positive_int, default=2,
+                    help="train this many runs at once, each on its own process with one torch thread (default 2; "
+                         "the same numbers as 1, which trains them one after another)")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

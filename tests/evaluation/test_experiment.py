@@ -46,6 +46,9 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
+    assert results["methods"][found]["settings"]["upper_ensemble"] == 4
+    assert json.loads((out / "runs" / found / "config.json").read_text())["layers"]["upper"][1:] == \
+        ["upper-seed4", "upper-seed5", "upper-seed6"]
     assert results["methods"][found]["data"] == str(out / "data-dart0-x1-rest2.5")  # demonstrations that rest longer
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
@@ -99,6 +102,9 @@ def test_recipes_combine():
     select = recipe("upper-select+upper-e200+lower-x4")
     assert select.upper_candidates == 4 and select.train == {"upper_epochs": 200} and select.lower_data_scale == 4
     assert not select.run_time_only and recipe("paper").upper_candidates == 1
+    ensemble = recipe("upper-ens4+upper-e75+lower-noise")
+    assert ensemble.train == {"upper_ensemble": 4, "lower_input_noise": 0.2} and ensemble.upper_epoch_scale == 0.75
+    assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):
@@ -177,3 +183,29 @@ def test_epochs_override_the_presets(tmp_path):
     (m,) = results["methods"].values()
     assert m["epochs"]["model"] == {"trained": 3, "planned": 3, "budget_stopped": False} and TINY.epochs != 3
     assert json.loads((out / "experiment.json").read_text())["preset_settings"]["epochs"] == 3
+
+
+def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_every_member(tmp_path):
+    import torch
+
+    torch.set_num_threads(1)  # as each worker process does
+    kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=["paper", "upper-ens4+upper-e75", "upper-noise"])
+    one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
+    two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
+    key = "prop1-f2fl+upper-ens4+upper-e75"
+    run = tmp_path / "two" / "runs" / key
+    uppers = json.loads((run / "config.json").read_text())["layers"]["upper"]
+    assert uppers == ["upper", "upper-seed3", "upper-seed4", "upper-seed5"]
+    m = two["methods"][key]
+    assert m["settings"]["upper_ensemble"] == 4 and m["settings"]["upper_epochs"] == 2  # 75 % of the preset's 3
+    seconds = [json.loads((run / d / "metrics.json").read_text())["train_seconds"] for d in [*uppers, "lower"]]
+    assert m["train_seconds"] == pytest.approx(sum(seconds))
+    # an upper-only recipe reuses the paper run's lower layer, so it trains after that run, also on two processes
+    paper_lower = tmp_path / "two" / "runs" / "prop1-f2fl" / "lower" / "last.pt"
+    assert (run / "lower" / "last.pt").read_bytes() == paper_lower.read_bytes()
+    for k in one["methods"]:  # the same runs and numbers either way
+        assert two["methods"][k]["success_rate"] == one["methods"][k]["success_rate"], k
+        for last in (tmp_path / "one" / "runs" / k).rglob("last.pt"):
+            a = torch.load(last, weights_only=False)["model"]
+            b = torch.load(tmp_path / "two" / last.relative_to(tmp_path / "one"), weights_only=False)["model"]
+            assert all(torch.equal(a[p], b[p]) for p in a), last

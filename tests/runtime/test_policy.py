@@ -1,4 +1,8 @@
-"""The run-time feeding of a hierarchy's upper layer, and a lower layer driven by a recorded trajectory."""
+"""The run-time feeding of a hierarchy's upper layer (one, or an ensemble), and a lower layer driven by a recorded
+trajectory."""
+
+import json
+import shutil
 
 import numpy as np
 import pytest
@@ -34,11 +38,11 @@ def prop1_run(small_write_dataset, tmp_path_factory):
 @pytest.mark.parametrize("every", [1, 3])
 def test_upper_reads_the_measured_state_every_nth_refresh(prop1_run, every):
     policy = Policy(prop1_run, upper_measure_every=every)
-    policy.upper.model.core = Probe(9)
+    policy.uppers[0].model.core = Probe(9)
     follower = np.full(9, 0.01)
     for t in range(20 * 7):
         policy.step(follower, t)
-    seen = policy.upper.model.core.seen
+    seen = policy.uppers[0].model.core.seen
     assert [t for t, _ in seen] == list(range(7))  # one upper step per 20 model steps, on its own counter
     measured = torch.as_tensor(policy.lower.norm.normalise(np.r_[follower, np.zeros(9)])[:9], dtype=torch.float32)
     for k, x in seen:
@@ -49,7 +53,7 @@ def test_upper_reads_the_measured_state_every_nth_refresh(prop1_run, every):
 def test_a_recorded_trajectory_drives_a_proposed_i_lower_layer(prop1_run):
     trajectory = np.linspace(0, 0.5, 100)[:, None] * np.ones(9)  # (T, follower channels)
     policy = Policy(prop1_run, drive_lower_with=trajectory)
-    assert policy.upper is None
+    assert policy.uppers == []
     policy.step(np.zeros(9), 0)
     full = np.r_[trajectory[20], np.zeros(9)]
     assert np.allclose(policy._goal, policy.lower.norm.normalise(full)[:9])  # F(t_r + 20) at t_r = 0
@@ -72,3 +76,27 @@ def test_eval_can_select_checkpoints_of_the_upper_layer(prop1_run, tmp_path):
     with pytest.raises(PolicyError, match="upper.*epoch-000007.pt: no such checkpoint"):
         evaluate(prop1_run, [{"paper_height_mm": 45.0}], 1, 0, tmp_path / "f", preset("sim"), [7], progress=False,
                  checkpoints_of="upper")
+
+
+def test_an_upper_ensemble_averages_its_members_goals(small_write_dataset, tmp_path):
+    run = tmp_path / "ens"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
+                 "--upper-hidden", "4", "--upper-ensemble", "2", "--seed", "5", "--out", str(run), "--quiet"]) == 0
+    manifest = json.loads((run / "config.json").read_text())
+    assert manifest["layers"]["upper"] == ["upper", "upper-seed6"]
+    assert json.loads((run / "upper-seed6" / "config.json").read_text())["train"]["seed"] == 6
+    alone = []
+    for member in manifest["layers"]["upper"]:  # the same run with one member as its upper layer
+        one = tmp_path / member
+        shutil.copytree(run, one)
+        (one / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": member, "lower": "lower"}}))
+        alone.append(Policy(one))
+    ensemble = Policy(run)
+    rng = np.random.default_rng(0)
+    for t in range(0, 61):
+        follower = rng.normal(0.0, 0.1, 9)
+        commands = [p.step(follower, t) for p in (ensemble, *alone)]
+        if t % 20 == 0:
+            assert not np.allclose(alone[0]._goal, alone[1]._goal)  # two seeds, two upper layers
+            assert np.allclose(ensemble._goal, (alone[0]._goal + alone[1]._goal) / 2)
+    assert all(np.isfinite(c).all() for c in commands)

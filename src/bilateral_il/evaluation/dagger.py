@@ -28,7 +28,7 @@ from ..data import load_dataset
 from ..data.preprocess import MODEL_PERIOD_S, decimate
 from ..io import atomic_path, write_json
 from ..models import ModelConfig, make_scheme
-from ..runtime.policy import Policy
+from ..runtime.policy import Policy, upper_dirs
 from ..training import TrainConfig
 from ..training.runs import train_layer
 from .evaluate import condition_key, run_task, trial
@@ -105,8 +105,12 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
     run = Path(run)
     if not (run / "config.json").exists():
         raise DaggerError(f"{run}: not a run folder of bil train (no config.json)")
-    if json.loads((run / "config.json").read_text()).get("kind") != "hierarchy":
+    manifest = json.loads((run / "config.json").read_text())
+    if manifest.get("kind") != "hierarchy":
         raise DaggerError(f"{run}: DAgger refines a hierarchy's upper layer; this is not a Proposed I or II run")
+    if len(upper_dirs(manifest)) > 1:
+        raise DaggerError(f"{run}: its upper layer is an ensemble of {len(upper_dirs(manifest))}; DAgger refines one "
+                          "upper layer (train without --upper-ensemble)")
     upper_dir = run / "upper"
     config = json.loads((upper_dir / "config.json").read_text())
     cfg = TrainConfig(**config["train"])

@@ -13,9 +13,11 @@ DIR/figures/         ink traces per method per condition, loss curves, the PE-di
 from __future__ import annotations
 
 import json
+import multiprocessing
 import platform
 import shutil
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -27,7 +29,8 @@ from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
-from ..training.runs import HIERARCHIES, train_run
+from ..runtime.policy import upper_dirs
+from ..training.runs import HIERARCHIES, train_run, upper_layer_names
 from .dagger import dagger
 from .evaluate import condition_key, evaluate
 from .select import select_upper
@@ -196,12 +199,14 @@ class Recipe:
     upper_candidates: int = 1
     """A hierarchy trains this many upper layers (seeds seed, seed + 1, …) and keeps the one whose closed-loop
     rollouts at the trained conditions pass most (evaluation/select.py)."""
+    upper_epoch_scale: float = 1.0
+    """A hierarchy's upper layer trains this share of the preset's upper epochs."""
 
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
         return (self.dart_force_n, self.data_scale, self.rest_s, self.lower_data_scale, self.train,
-                self.dagger_rounds, self.upper_candidates) == (0.0, 1, None, 1, {}, 0, 1)
+                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, None, 1, {}, 0, 1, 1.0)
 
 
 RECIPES = {
@@ -226,13 +231,15 @@ RECIPES = {
     "long-rest": Recipe(rest_s=2.5),
     "upper-e200": Recipe(train={"upper_epochs": 200}),
     "upper-select": Recipe(upper_candidates=4),
+    "upper-e75": Recipe(upper_epoch_scale=0.75),
+    "upper-ens4": Recipe(train={"upper_ensemble": 4}),
 }
 
 SELECTION_TRIALS = 3
 """Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
 
 
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
 hierarchies when --recipes is not given."""
 
@@ -245,10 +252,14 @@ def recipe(name: str) -> Recipe:
         raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)} (combined with +)")
     out = Recipe()
     for r in (RECIPES[p] for p in parts):
-        out = Recipe(max(out.dart_force_n, r.dart_force_n), out.data_scale * r.data_scale,
-                     r.rest_s if r.rest_s is not None else out.rest_s, out.lower_data_scale * r.lower_data_scale, out.train | r.train, out.interpolate and r.interpolate,
-                     max(out.upper_measure_every, r.upper_measure_every), max(out.dagger_rounds, r.dagger_rounds),
-                     max(out.upper_candidates, r.upper_candidates))
+        out = Recipe(dart_force_n=max(out.dart_force_n, r.dart_force_n), data_scale=out.data_scale * r.data_scale,
+                     rest_s=r.rest_s if r.rest_s is not None else out.rest_s,
+                     lower_data_scale=out.lower_data_scale * r.lower_data_scale, train=out.train | r.train,
+                     interpolate=out.interpolate and r.interpolate,
+                     upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
+                     dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
+                     upper_candidates=max(out.upper_candidates, r.upper_candidates),
+                     upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
     return out
 
 
@@ -328,12 +339,14 @@ def _train_seconds(run: Path) -> float:
     upper layer every candidate's training and rollouts instead of the kept one's training alone."""
     dagger_log = run / "upper" / "dagger" / "rounds.json"
     rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
-    layers = _layers(run)
+    layers = list(_layers(run).values())
+    if "upper" in _layers(run):  # every member of an upper-layer ensemble
+        layers[:1] = [run / d for d in upper_dirs(json.loads((run / "config.json").read_text()))]
     selection = run / "selection.json"
     if selection.exists():
         rollouts += json.loads(selection.read_text())["seconds"]
-        layers.pop("upper")
-    return rollouts + float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers.values()))
+        layers = layers[-1:]
+    return rollouts + float(sum(json.loads((d / "metrics.json").read_text())["train_seconds"] for d in layers))
 
 
 def _epochs(run: Path) -> dict:
@@ -346,31 +359,34 @@ def _epochs(run: Path) -> dict:
     return out
 
 
-def _trained(run: Path, settings: dict, hierarchy: bool) -> bool:
+def _done(layer: Path, epochs: int) -> bool:
+    if not (layer / "metrics.json").exists():
+        return False
+    metrics = json.loads((layer / "metrics.json").read_text())
+    return metrics["epochs"] >= epochs or metrics.get("budget_stopped", False)  # more: DAgger fine-tuned it
+
+
+def _trained(run: Path, settings: dict, hierarchy: bool, seed: int) -> bool:
     if hierarchy and not (run / "config.json").exists():  # killed before the manifest was written
         return False
-    layers = {run / "upper": settings["upper_epochs"], run / "lower": settings["epochs"]} if hierarchy else \
-        {run: settings["epochs"]}
+    layers = {run / name: settings["upper_epochs"] for name in upper_layer_names(settings, seed)} | \
+        {run / "lower": settings["epochs"]} if hierarchy else {run: settings["epochs"]}
+    return all(_done(d, epochs) for d, epochs in layers.items())
 
-    def done(d: Path, epochs: int) -> bool:
-        if not (d / "metrics.json").exists():
-            return False
-        metrics = json.loads((d / "metrics.json").read_text())
-        return metrics["epochs"] >= epochs or metrics.get("budget_stopped", False)  # more: DAgger fine-tuned it
 
-    return all(done(d, epochs) for d, epochs in layers.items())
+def _upper_only(chosen: Recipe) -> bool:
+    return all(k.startswith("upper_") for k in chosen.train) and \
+        (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale) == (0.0, 1, 1)
 
 
 def _shared_lower(base: Path, run: Path, chosen: Recipe, settings: dict, hierarchy: bool) -> dict:
     """A recipe that changes only a hierarchy's upper layer reuses the lower layer of the paper-recipe run of the
     same data (`bil train --lower-from`): train_run's keyword arguments, {} when it trains both layers."""
-    upper_only = all(k.startswith("upper_") for k in chosen.train) and \
-        (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale) == (0.0, 1, 1)
-    if not hierarchy or base == run or not upper_only:
+    if not hierarchy or base == run or not _upper_only(chosen):
         return {}
     if (run / "lower" / "metrics.json").exists():  # copied before an interruption
         return {"layer": "upper"}
-    return {"lower_from": base} if _trained(base, settings, True) else {}
+    return {"lower_from": base} if (base / "config.json").exists() and _done(base / "lower", settings["epochs"]) else {}
 
 
 def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, progress: bool) -> dict:
@@ -386,13 +402,109 @@ def _direct_teaching(out: Path, heights, repetitions: int, seed: int, gains, pro
     return trajectories
 
 
+@dataclass(frozen=True)
+class _TrainJob:
+    """One method under one recipe to train into `run`, on the demonstrations in `data` (its lower layer on
+    `lower_data`); `base` is the run of the same method under the paper's recipe."""
+
+    key: str
+    recipe_name: str
+    method: Method
+    run: Path
+    settings: dict
+    data: Path
+    lower_data: Path
+    tune_dir: Path | None
+    base: Path
+    reused: bool = False
+
+    def shares_lower(self) -> bool:
+        """Reuses the lower layer of `base` (so trains after it): a recipe that changes only the upper layer."""
+        return self.method.model in HIERARCHIES and self.run != self.base and not self.reused and \
+            _upper_only(recipe(self.recipe_name))
+
+    def summary(self, settings: dict) -> dict:
+        return {"run_dir": str(self.run), "train_seconds": _train_seconds(self.run), "settings": settings,
+                "recipe": self.recipe_name, "data": str(self.data), "epochs": _epochs(self.run)}
+
+
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
+           datasets: dict | None = None) -> dict:
+    """Train (or resume) one job's run; returns its settings (with --tune, the tuned sizes in them). `datasets`:
+    demonstrations already loaded, by folder name."""
+    m, run, chosen, settings = job.method, job.run, recipe(job.recipe_name), dict(job.settings)
+    if job.reused:
+        return settings
+    loaded = datasets if datasets is not None else {}
+
+    def episodes(folder: Path) -> list:
+        if folder.name not in loaded:
+            loaded[folder.name] = load_dataset(folder)
+        return loaded[folder.name]
+
+    data = job.data
+    if job.tune_dir is not None:
+        settings |= tuned_sizes(m, preset, episodes(data), job.tune_dir, seed, progress)
+    if not _trained(run, settings, m.model in HIERARCHIES, seed):
+        if m.model in HIERARCHIES and (chosen.lower_data_scale > 1 or chosen.upper_candidates > 1):
+            train_run(run, episodes(job.lower_data), m.model, m.scheme, settings, seed, str(job.lower_data),
+                      progress=progress, layer="lower")  # each layer on its own demonstrations
+            # Candidates roll out with the lower checkpoint the evaluation runs, at their last upper epoch
+            # (the paper preset then evaluates E_med ± 2Δ of the kept upper layer, the lower at its last).
+            if chosen.upper_candidates > 1:
+                lower_ckpt = None if preset.selection > 1 else _tested_checkpoints(run, preset, False)[1][0]
+                select_upper(run, episodes(data), m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
+                             SELECTION_TRIALS, str(data), lower_ckpt, progress)
+            else:
+                train_run(run, episodes(data), m.model, m.scheme, settings, seed, str(data), progress=progress,
+                          layer="upper")
+        else:
+            train_run(run, episodes(data), m.model, m.scheme, settings, seed, str(data), progress=progress,
+                      **_shared_lower(job.base, run, chosen, settings, m.model in HIERARCHIES))
+    if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
+        dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
+    return settings
+
+
+def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains,
+                        progress: bool) -> dict:
+    """Train the jobs on `workers` processes; a job that reuses another's lower layer starts once that one is
+    done. Returns each job's settings by key."""
+    runs = {job.run: job.key for job in plans}
+    after = {job.key: runs.get(job.base) if job.shares_lower() else None for job in plans}
+    waiting, running, trained = list(plans), {}, {}
+    bar = tqdm(total=len(plans), desc=f"train on {workers} processes", unit="run", disable=not progress,
+               position=1, leave=False)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_one_torch_thread) as pool:
+        while waiting or running:
+            for job in [j for j in waiting if after[j.key] is None or after[j.key] in trained]:
+                waiting.remove(job)
+                running[pool.submit(_train, job, preset, seed, gains)] = job
+            finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
+            for future in finished:
+                trained[running.pop(future).key] = future.result()
+                bar.update()
+            bar.set_postfix_str(", ".join(j.key for j in running.values()), refresh=True)
+    bar.close()
+    return trained
+
+
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
                    tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
-                   trials: int | None = None, train_budget_s: float | None = None, epochs: int | None = None) -> dict:
+                   trials: int | None = None, train_budget_s: float | None = None, epochs: int | None = None,
+                   workers: int = 1) -> dict:
     """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
     methods by key; `recipes` runs each method under each of these recipes (the ablation of issue 6); None runs
-    every method under the paper's recipe and the hierarchies also under FOUND_RECIPE."""
+    every method under the paper's recipe and the hierarchies also under FOUND_RECIPE. `workers` > 1 trains that
+    many runs at once on processes of their own (one torch thread each; the runs and numbers are the same)."""
     if name not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
     if isinstance(preset_name, Preset):
@@ -490,41 +602,31 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     if name == "write-xyz":
         trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
 
-    results: dict = {}
+    plans = []
     for recipe_name, m, key_ in jobs:
-        stage()
         chosen = recipe(recipe_name)
-        data, episodes = demonstrations(chosen)
         # Recipes that change only the run time share the run of the same data and training.
         trained_as = [r for r in recipe_name.split("+") if not RECIPES[r].run_time_only] or ["paper"]
         run = out / "runs" / (m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
         settings = method_settings(m, experiment, preset) | chosen.train
+        if m.model in HIERARCHIES and chosen.upper_epoch_scale != 1.0:
+            settings["upper_epochs"] = max(1, round(settings["upper_epochs"] * chosen.upper_epoch_scale))
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
-        else:
-            if tune:
-                settings |= tuned_sizes(m, preset, episodes, out / "tune" / key_, seed, progress)
-            if not _trained(run, settings, m.model in HIERARCHIES):
-                if m.model in HIERARCHIES and (chosen.lower_data_scale > 1 or chosen.upper_candidates > 1):
-                    lower_data, lower_episodes = lower_demonstrations(chosen)  # each layer on its own demonstrations
-                    train_run(run, lower_episodes, m.model, m.scheme, settings, seed, str(lower_data),
-                              progress=progress, layer="lower")
-                    # Candidates roll out with the lower checkpoint the evaluation runs, at their last upper epoch
-                    # (the paper preset then evaluates E_med ± 2Δ of the kept upper layer, the lower at its last).
-                    if chosen.upper_candidates > 1:
-                        lower_ckpt = None if preset.selection > 1 else _tested_checkpoints(run, preset, False)[1][0]
-                        select_upper(run, episodes, m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
-                                     SELECTION_TRIALS, str(data), lower_ckpt, progress)
-                    else:
-                        train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
-                                  layer="upper")
-                else:
-                    train_run(run, episodes, m.model, m.scheme, settings, seed, str(data), progress=progress,
-                              **_shared_lower(out / "runs" / m.key, run, chosen, settings, m.model in HIERARCHIES))
-            if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
-                dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
-        results[key_] = {"run_dir": str(run), "train_seconds": _train_seconds(run), "settings": settings,
-                         "recipe": recipe_name, "data": str(data), "epochs": _epochs(run)}
+        plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen)[0],
+                               lower_demonstrations(chosen)[0], out / "tune" / key_ if tune else None,
+                               out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None))
+    if workers > 1 and len(plans) > 1:
+        stage()
+        trained_settings = _train_on_processes(plans, workers, preset, seed, gains, progress)
+        for _ in plans[1:]:
+            stage()  # the other training stages: their time is in the first
+    else:
+        trained_settings = {}
+        for job in plans:
+            stage()
+            trained_settings[job.key] = _train(job, preset, seed, gains, progress, datasets)
+    results: dict = {job.key: job.summary(trained_settings[job.key]) for job in plans}
 
     for recipe_name, m, key_ in jobs:
         stage()

@@ -42,6 +42,13 @@ def load_layer(layer_dir: Path, checkpoint: int | None = None) -> tuple[Bilatera
     return model, MinMaxNormaliser.load(layer_dir / "normaliser.json"), config
 
 
+def upper_dirs(manifest: dict) -> list[str]:
+    """A hierarchy's upper layer folders, relative to the run (RUN/config.json's layers.upper): one, or an
+    ensemble whose goals the policy averages (`bil train --upper-ensemble`; a departure from the paper)."""
+    upper = manifest.get("layers", {}).get("upper", "upper")
+    return [upper] if isinstance(upper, str) else list(upper)
+
+
 class _Layer:
     """One model with its normaliser and recurrent state, stepped on the normalised step vector s = [F, L]."""
 
@@ -84,17 +91,18 @@ class Policy:
             raise PolicyError(f"{run}: not a run folder (no config.json)")
         manifest = json.loads((run / "config.json").read_text())
         self.hierarchy = manifest.get("kind") == "hierarchy"
+        self.uppers: list[_Layer] = []
         if self.hierarchy:
             lower, norm, cfg = load_layer(run / "lower", checkpoint)
-            self.upper = None if drive_lower_with is not None else _Layer(*load_layer(run / "upper", upper_checkpoint)[:2])
+            if drive_lower_with is None:
+                self.uppers = [_Layer(*load_layer(run / d, upper_checkpoint)[:2]) for d in upper_dirs(manifest)]
             self.upper_period = {"prop1": 20, "prop2": 10}[manifest["model"]]
         else:
             lower, norm, cfg = load_layer(run, checkpoint)
-            self.upper = None
             if drive_lower_with is not None:
                 raise PolicyError(f"{run}: --drive-lower-with needs a hierarchy's run (Proposed I or II), this is flat")
         self.lower = _Layer(lower, norm)
-        self._upper_channels = [] if self.upper is None else [c for _, c in self.upper.model.scheme.targets]
+        self._upper_channels = [c for _, c in self.uppers[0].model.scheme.targets] if self.uppers else []
         self.goal: GoalSpec | None = lower.config.goal
         if drive_lower_with is not None and np.shape(drive_lower_with)[1:] != (3 * lower.config.n_joints,):
             raise PolicyError(f"{run}: --drive-lower-with needs the follower state (T, {3 * lower.config.n_joints}), "
@@ -109,12 +117,12 @@ class Policy:
 
     def reset(self) -> None:
         self.lower.reset()
-        if self.upper is not None:
-            self.upper.reset()
+        for upper in self.uppers:
+            upper.reset()
         self._s = np.zeros(6 * self.n)  # normalised [F_t, L_t]; L_t is the previous prediction
         self._raw = np.zeros(6 * self.n)  # [F_t, 0] in SI
         self._goal = None
-        self._upper_prediction = None
+        self._upper_predictions: list[np.ndarray | None] = [None] * len(self.uppers)
         self._started = False
 
     def _refresh_goal(self, t: int) -> None:
@@ -129,13 +137,15 @@ class Policy:
             full[:, :3 * self.n] = [self.trajectory[min(t + o, T - 1)] for o in offsets]
             self._goal = self.lower.norm.normalise(full)[:, channels].reshape(-1)
             return
-        k = self.upper.t  # the upper layer's own step counter
-        previous = self._upper_prediction if k % self.upper_measure_every else None
-        x = self.upper.norm.normalise(self._raw)  # the measured follower state F_t^res, in the upper's units
-        y = self._upper_prediction = self.upper.step(x, previous=previous)
-        # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from the upper's units to the lower's (the layers
-        # may have been fit on different data)
-        self._goal = self.upper.norm.convert(y, self._upper_channels, self.lower.norm)
+        measured = self.uppers[0].t % self.upper_measure_every == 0  # on the upper layer's own step counter
+        goals = []
+        for i, upper in enumerate(self.uppers):
+            x = upper.norm.normalise(self._raw)  # the measured follower state F_t^res, in this upper's units
+            y = self._upper_predictions[i] = upper.step(x, previous=None if measured else self._upper_predictions[i])
+            # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from the upper's units to the lower's (the
+            # layers may have been fit on different data)
+            goals.append(upper.norm.convert(y, self._upper_channels, self.lower.norm))
+        self._goal = goals[0] if len(goals) == 1 else np.mean(goals, axis=0)
 
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
         """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI."""

@@ -8,7 +8,7 @@ import io
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -243,7 +243,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
     sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
     checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight, upper_grid_phases,
-    goal_noise, lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm, max_train_seconds (per layer), hidden, …,
+    goal_noise, lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps,
+    upper_height_shifts_mm, upper_ensemble, max_train_seconds (per layer and member), hidden, …,
     upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
@@ -274,19 +275,33 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                               "angle_weight": pick("angle_weight") or 1.0} | per_layer),
                           lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
-        layer_dir = run if name == "model" else run / name
-        results[name] = train_layer(layer_dir, episodes, model_cfg, cfg, grid, data_source,
-                                    force and lower_from is None, progress, stop_after_epoch,
-                                    max_train_seconds=pick("max_train_seconds"))
+        # an upper-layer ensemble: its members differ only in their seed
+        members = upper_layer_names(settings, seed) if name == "upper" else [name]
+        for k, member in enumerate(members):
+            layer_dir = run if name == "model" else run / member
+            results[member] = train_layer(layer_dir, episodes, model_cfg, replace(cfg, seed=seed + k), grid,
+                                          data_source, force and lower_from is None, progress, stop_after_epoch,
+                                          max_train_seconds=pick("max_train_seconds"))
     if "model" not in layers:
-        write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from))
+        write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from),
+                                 upper_layer_names(settings, seed) if "upper" in want else None)
     return results
 
 
-def write_hierarchy_manifest(run: Path, model: str, scheme: str, lower_from: str | None = None) -> None:
+def upper_layer_names(settings: dict, seed: int) -> list[str]:
+    """A hierarchy's upper layer folders: "upper", and with `upper_ensemble` K > 1 (a departure from the paper)
+    K − 1 more trained alike at seeds seed + 1 … seed + K − 1, "upper-seed<S>"; the policy averages their goals."""
+    return ["upper"] + [f"upper-seed{seed + k}" for k in range(1, settings.get("upper_ensemble") or 1)]
+
+
+def write_hierarchy_manifest(run: Path, model: str, scheme: str, lower_from: str | None = None,
+                             uppers: list[str] | None = None) -> None:
+    """`uppers`: the upper layer folders (None: those the manifest names already, or "upper")."""
     manifest_path = run / "config.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    manifest.update({"kind": "hierarchy", "model": model, "scheme": scheme, "layers": {"upper": "upper", "lower": "lower"},
+    upper = manifest.get("layers", {}).get("upper", "upper") if uppers is None else \
+        uppers[0] if len(uppers) == 1 else uppers
+    manifest.update({"kind": "hierarchy", "model": model, "scheme": scheme, "layers": {"upper": upper, "lower": "lower"},
                      "written": time.strftime("%Y-%m-%dT%H:%M:%S")})
     if lower_from:
         manifest["lower_from"] = lower_from
