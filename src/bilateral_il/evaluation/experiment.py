@@ -423,6 +423,13 @@ class _TrainJob:
         return self.method.model in HIERARCHIES and self.run != self.base and not self.reused and \
             _upper_only(recipe(self.recipe_name))
 
+    def layers(self) -> int:
+        """How many layers the job trains: the cost it is scheduled by."""
+        if self.method.model not in HIERARCHIES:
+            return 1
+        return (self.settings.get("upper_ensemble") or 1) * recipe(self.recipe_name).upper_candidates + \
+            (0 if self.shares_lower() else 1)
+
     def summary(self, settings: dict) -> dict:
         return {"run_dir": str(self.run), "train_seconds": _train_seconds(self.run), "settings": settings,
                 "recipe": self.recipe_name, "data": str(self.data), "epochs": _epochs(self.run)}
@@ -478,7 +485,8 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     done. Returns each job's settings by key."""
     runs = {job.run: job.key for job in plans}
     after = {job.key: runs.get(job.base) if job.shares_lower() else None for job in plans}
-    waiting, running, trained = list(plans), {}, {}
+    waiting = sorted(plans, key=lambda j: -j.layers())  # the longest first, so that the last to finish is short
+    running, trained = {}, {}
     bar = tqdm(total=len(plans), desc=f"train on {workers} processes", unit="run", disable=not progress,
                position=1, leave=False)
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
@@ -489,9 +497,14 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                 running[pool.submit(_train, job, preset, seed, gains)] = job
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
-                trained[running.pop(future).key] = future.result()
+                job = running.pop(future)
+                if future.exception() is not None:  # what has not started is not started; the error propagates
+                    for queued in running:
+                        queued.cancel()
+                trained[job.key] = future.result()
                 bar.update()
-            bar.set_postfix_str(", ".join(j.key for j in running.values()), refresh=True)
+            busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") for f, j in running.items() if f.running()]
+            bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
     bar.close()
     return trained
 
