@@ -112,8 +112,9 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "lstm", "--modules", "4"], ["--modules", "does not apply"]),
     (["--model", "prop1", "--upper-input-noise", "-0.1"], ["--upper-input-noise -0.1", ">= 0"]),
     (["--model", "prop1", "--lower-input-noise", "-0.1"], ["--lower-input-noise -0.1", ">= 0"]),
-    (["--model", "prop1", "--upper-ensemble", "0"], ["--upper-ensemble 0", ">= 1"]),
+    (["--model", "prop1", "--upper-ensemble", "0"], ["--upper-ensemble 0", "integer >= 1"]),
     (["--model", "lstm", "--upper-ensemble", "2"], ["--upper-ensemble", "prop1 and prop2"]),
+    (["--model", "prop1", "--layer", "lower", "--upper-ensemble", "2"], ["--upper-ensemble", "--layer upper"]),
     (["--model", "prop1", "--upper-time-warps", "0.8,0"], ["--upper-time-warps", "> 0"]),
     (["--model", "prop1", "--upper-height-shifts-mm", "12,up"], ["--upper-height-shifts-mm", "heights in mm"]),
 ])

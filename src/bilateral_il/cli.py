@@ -314,10 +314,12 @@ def cmd_train(args) -> int:
         if (pick(name) or 0.0) < 0:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
     ensemble = pick("upper_ensemble", 1)
-    if ensemble < 1:
-        raise UsageError(f"--upper-ensemble {ensemble}: the number of upper layers must be >= 1")
+    if not isinstance(ensemble, int) or ensemble < 1:
+        raise UsageError(f"--upper-ensemble {ensemble!r}: the number of upper layers must be an integer >= 1")
     if ensemble > 1 and model not in ("prop1", "prop2"):
         raise UsageError(f"--upper-ensemble applies to prop1 and prop2, not --model {model}")
+    if ensemble > 1 and args.layer == "lower":
+        raise UsageError("--upper-ensemble with --layer lower: the ensemble is of upper layers (use --layer upper)")
     if args.layer and model not in ("prop1", "prop2"):
         raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
     if args.lower_from and model not in ("prop1", "prop2"):

@@ -6,8 +6,8 @@ import json
 import pytest
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, Preset, run_experiment,
-                                               selected_checkpoints)
+from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
+                                               run_experiment, selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -105,6 +105,9 @@ def test_recipes_combine():
     ensemble = recipe("upper-ens4+upper-e75+lower-noise")
     assert ensemble.train == {"upper_ensemble": 4, "lower_input_noise": 0.2} and ensemble.upper_epoch_scale == 0.75
     assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
+    for clash in ("upper-ens4+upper-select", "dagger+upper-ens4"):
+        with pytest.raises(ExperimentError, match="does not combine"):
+            recipe(clash)
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):
@@ -189,7 +192,8 @@ def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_ever
     import torch
 
     torch.set_num_threads(1)  # as each worker process does
-    kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=["paper", "upper-ens4+upper-e75", "upper-noise"])
+    recipes = ["upper-noise", "paper", "upper-ens4+upper-e75", "hold"]  # hold: run time only, the paper's run
+    kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=recipes)
     one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
     two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
     key = "prop1-f2fl+upper-ens4+upper-e75"
@@ -200,12 +204,35 @@ def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_ever
     assert m["settings"]["upper_ensemble"] == 4 and m["settings"]["upper_epochs"] == 2  # 75 % of the preset's 3
     seconds = [json.loads((run / d / "metrics.json").read_text())["train_seconds"] for d in [*uppers, "lower"]]
     assert m["train_seconds"] == pytest.approx(sum(seconds))
-    # an upper-only recipe reuses the paper run's lower layer, so it trains after that run, also on two processes
-    paper_lower = tmp_path / "two" / "runs" / "prop1-f2fl" / "lower" / "last.pt"
-    assert (run / "lower" / "last.pt").read_bytes() == paper_lower.read_bytes()
+    # an upper-only recipe reuses the paper run's lower layer (listed first, it still trains after that run)
+    for where in ("one", "two"):
+        paper_lower = tmp_path / where / "runs" / "prop1-f2fl" / "lower" / "last.pt"
+        for upper_only in (key, "prop1-f2fl+upper-noise"):
+            lower = tmp_path / where / "runs" / upper_only / "lower" / "last.pt"
+            assert lower.read_bytes() == paper_lower.read_bytes(), (where, upper_only)
+    assert two["methods"]["prop1-f2fl+hold"]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
+    timings = json.loads((tmp_path / "one" / "timings.json").read_text())
+    assert timings["train prop1-f2fl+upper-noise"] > 0  # labelled by the run trained, in dependency order
     for k in one["methods"]:  # the same runs and numbers either way
         assert two["methods"][k]["success_rate"] == one["methods"][k]["success_rate"], k
         for last in (tmp_path / "one" / "runs" / k).rglob("last.pt"):
             a = torch.load(last, weights_only=False)["model"]
             b = torch.load(tmp_path / "two" / last.relative_to(tmp_path / "one"), weights_only=False)["model"]
             assert all(torch.equal(a[p], b[p]) for p in a), last
+
+
+def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
+    import torch
+
+    from bilateral_il.evaluation.experiment import _tested_checkpoints
+
+    run = tmp_path / "run"
+    for member, last in (("upper", 100), ("upper-seed1", 60), ("lower", 30)):  # the second stopped by its budget
+        (run / member).mkdir(parents=True)
+        history = [{"epoch": e, "val_loss": 1.0 / e} for e in range(10, last + 1, 10)]
+        torch.save({"history": history}, run / member / "last.pt")
+    (run / "config.json").write_text(json.dumps({"kind": "hierarchy", "layers": {"upper": ["upper", "upper-seed1"],
+                                                                                 "lower": "lower"}}))
+    paper = Preset(episodes_per_condition=1, repetitions=1, epochs=30, upper_epochs=100, checkpoint_every=10, trials=1,
+                   selection=5, size_scale=1.0, methods="core")
+    assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100

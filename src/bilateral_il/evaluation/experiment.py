@@ -260,6 +260,9 @@ def recipe(name: str) -> Recipe:
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
                      upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
+    if (out.train.get("upper_ensemble") or 1) > 1 and (out.upper_candidates > 1 or out.dagger_rounds):
+        raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4) does not combine with "
+                              "upper-select or dagger, which choose or refine one upper layer")
     return out
 
 
@@ -315,6 +318,11 @@ def _layers(run: Path) -> dict[str, Path]:
     return {"upper": run / "upper", "lower": run / "lower"} if (run / "lower").exists() else {"model": run}
 
 
+def _upper_members(run: Path) -> list[Path]:
+    """A hierarchy's upper layer folders: RUN/upper, and the other members of an ensemble."""
+    return [run / d for d in upper_dirs(json.loads((run / "config.json").read_text()))]
+
+
 def _selected_layer(run: Path) -> Path:
     """The layer whose losses are reported: the lower one, or the model."""
     return list(_layers(run).values())[-1]
@@ -331,7 +339,11 @@ def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str,
     or "model") and those checkpoints."""
     layers = _layers(run)
     name = "upper" if on_upper else list(layers)[-1]
-    return name, selected_checkpoints(_history(layers[name]), preset.checkpoint_every, preset.selection)
+    history = _history(layers[name])
+    if name == "upper":  # an ensemble's members run at one epoch: one that each of them reached
+        last = min(_history(d)[-1]["epoch"] for d in _upper_members(run))
+        history = [h for h in history if h["epoch"] <= last]
+    return name, selected_checkpoints(history, preset.checkpoint_every, preset.selection)
 
 
 def _train_seconds(run: Path) -> float:
@@ -341,7 +353,7 @@ def _train_seconds(run: Path) -> float:
     rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
     layers = list(_layers(run).values())
     if "upper" in _layers(run):  # every member of an upper-layer ensemble
-        layers[:1] = [run / d for d in upper_dirs(json.loads((run / "config.json").read_text()))]
+        layers[:1] = _upper_members(run)
     selection = run / "selection.json"
     if selection.exists():
         rollouts += json.loads(selection.read_text())["seconds"]
@@ -353,9 +365,9 @@ def _epochs(run: Path) -> dict:
     """Per layer: epochs trained, planned, and whether the time budget ended the training."""
     out = {}
     for name, d in _layers(run).items():
-        m = json.loads((d / "metrics.json").read_text())
-        out[name] = {"trained": m.get("epochs_trained", m["epochs"]), "planned": m["epochs"],
-                     "budget_stopped": m.get("budget_stopped", False)}
+        ms = [json.loads((m / "metrics.json").read_text()) for m in (_upper_members(run) if name == "upper" else [d])]
+        out[name] = {"trained": min(m.get("epochs_trained", m["epochs"]) for m in ms), "planned": ms[0]["epochs"],
+                     "budget_stopped": any(m.get("budget_stopped", False) for m in ms)}  # an ensemble's least
     return out
 
 
@@ -376,7 +388,7 @@ def _trained(run: Path, settings: dict, hierarchy: bool, seed: int) -> bool:
 
 def _upper_only(chosen: Recipe) -> bool:
     return all(k.startswith("upper_") for k in chosen.train) and \
-        (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale) == (0.0, 1, 1)
+        (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale, chosen.upper_candidates) == (0.0, 1, 1, 1)
 
 
 def _shared_lower(base: Path, run: Path, chosen: Recipe, settings: dict, hierarchy: bool) -> dict:
@@ -483,8 +495,12 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                         progress: bool) -> dict:
     """Train the jobs on `workers` processes; a job that reuses another's lower layer starts once that one is
     done. Returns each job's settings by key."""
-    runs = {job.run: job.key for job in plans}
-    after = {job.key: runs.get(job.base) if job.shares_lower() else None for job in plans}
+    first = {}
+    for job in plans:
+        first.setdefault(job.run, job.key)
+    # a job waits for the one that trains its run, or for the run whose lower layer it reuses
+    after = {job.key: first[job.run] if first[job.run] != job.key else
+             first.get(job.base) if job.shares_lower() else None for job in plans}
     waiting = sorted(plans, key=lambda j: -j.layers())  # the longest first, so that the last to finish is short
     running, trained = {}, {}
     bar = tqdm(total=len(plans), desc=f"train on {workers} processes", unit="run", disable=not progress,
@@ -579,12 +595,13 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     bar = tqdm(stages, desc=name, unit="stage", disable=not progress, position=0)
     steps = iter(bar)
 
-    def stage() -> None:
+    def stage(label: str | None = None) -> None:
         now = time.perf_counter()
         if current["label"] is not None:
             timings[current["label"]] = timings.get(current["label"], 0.0) + now - current["t0"]
             write_json(timings_path, timings)
-        current.update(label=next(steps), t0=now)
+        step = next(steps)
+        current.update(label=label or step, t0=now)
         bar.set_postfix_str(current["label"])
 
     stage()  # collect
@@ -634,10 +651,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         trained_settings = _train_on_processes(plans, workers, preset, seed, gains, progress)
         for _ in plans[1:]:
             stage()  # the other training stages: their time is in the first
-    else:
+    else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
         trained_settings = {}
-        for job in plans:
-            stage()
+        bases = {job.run for job in plans}
+        for job in sorted(plans, key=lambda j: j.shares_lower() and j.base in bases):
+            stage(f"{'tune and ' if tune else ''}train {job.key}")
             trained_settings[job.key] = _train(job, preset, seed, gains, progress, datasets)
     results: dict = {job.key: job.summary(trained_settings[job.key]) for job in plans}
 
