@@ -649,6 +649,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     if workers > 1 and len(plans) > 1:
         stage()
         trained_settings = _train_on_processes(plans, workers, preset, seed, gains, progress)
+        _one_torch_thread()  # this process evaluates now, beside whatever else runs: two threads would contend
         for _ in plans[1:]:
             stage()  # the other training stages: their time is in the first
     else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
