@@ -834,7 +834,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "standard 150, paper 300); with --train-budget-s, e.g. to give the baselines the "
                          "hierarchy's training time")
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
-                    help="training seconds per layer; a method still short of its epochs stops at the first epoch "
+                    help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
+                         "short of its epochs stops at the first epoch "
                          "past it and is reported so (default the preset's: quick 100, standard 150, paper 250; 0: "
                          "none)")
     ex.add_argument("--recipes", default=None,
