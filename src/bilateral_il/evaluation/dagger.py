@@ -108,8 +108,8 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
     manifest = json.loads((run / "config.json").read_text())
     if manifest.get("kind") != "hierarchy":
         raise DaggerError(f"{run}: DAgger refines a hierarchy's upper layer; this is not a Proposed I or II run")
-    if len(upper_dirs(manifest)) > 1:
-        raise DaggerError(f"{run}: its upper layer is an ensemble of {len(upper_dirs(manifest))}; DAgger refines one "
+    if len(members := upper_dirs(manifest)) > 1:
+        raise DaggerError(f"{run}: its upper layer is an ensemble of {len(members)}; DAgger refines one "
                           "upper layer (train without --upper-ensemble)")
     upper_dir = run / "upper"
     config = json.loads((upper_dir / "config.json").read_text())

@@ -339,10 +339,12 @@ def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str,
     or "model") and those checkpoints."""
     layers = _layers(run)
     name = "upper" if on_upper else list(layers)[-1]
-    history = _history(layers[name])
     if name == "upper":  # an ensemble's members run at one epoch: one that each of them reached
-        last = min(_history(d)[-1]["epoch"] for d in _upper_members(run))
+        history, *others = [_history(d) for d in _upper_members(run)]
+        last = min(h[-1]["epoch"] for h in [history, *others])
         history = [h for h in history if h["epoch"] <= last]
+    else:
+        history = _history(layers[name])
     return name, selected_checkpoints(history, preset.checkpoint_every, preset.selection)
 
 
@@ -351,9 +353,8 @@ def _train_seconds(run: Path) -> float:
     upper layer every candidate's training and rollouts instead of the kept one's training alone."""
     dagger_log = run / "upper" / "dagger" / "rounds.json"
     rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
-    layers = list(_layers(run).values())
-    if "upper" in _layers(run):  # every member of an upper-layer ensemble
-        layers[:1] = _upper_members(run)
+    layers = _layers(run)
+    layers = _upper_members(run) + [layers["lower"]] if "upper" in layers else list(layers.values())
     selection = run / "selection.json"
     if selection.exists():
         rollouts += json.loads(selection.read_text())["seconds"]
@@ -391,13 +392,14 @@ def _upper_only(chosen: Recipe) -> bool:
         (chosen.dart_force_n, chosen.data_scale, chosen.lower_data_scale, chosen.upper_candidates) == (0.0, 1, 1, 1)
 
 
-def _shared_lower(base: Path, run: Path, chosen: Recipe, settings: dict, hierarchy: bool) -> dict:
+def _shared_lower(job: _TrainJob, settings: dict) -> dict:
     """A recipe that changes only a hierarchy's upper layer reuses the lower layer of the paper-recipe run of the
     same data (`bil train --lower-from`): train_run's keyword arguments, {} when it trains both layers."""
-    if not hierarchy or base == run or not _upper_only(chosen):
+    if not job.shares_lower():
         return {}
-    if (run / "lower" / "metrics.json").exists():  # copied before an interruption
+    if (job.run / "lower" / "metrics.json").exists():  # copied before an interruption
         return {"layer": "upper"}
+    base = job.base
     return {"lower_from": base} if (base / "config.json").exists() and _done(base / "lower", settings["epochs"]) else {}
 
 
@@ -485,22 +487,27 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
                           layer="upper")
         else:
             train_run(run, episodes(data), m.model, m.scheme, settings, seed, str(data), progress=progress,
-                      **_shared_lower(job.base, run, chosen, settings, m.model in HIERARCHIES))
+                      **_shared_lower(job, settings))
     if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
         dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
     return settings
 
 
-def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains,
-                        progress: bool) -> dict:
-    """Train the jobs on `workers` processes; a job that reuses another's lower layer starts once that one is
-    done. Returns each job's settings by key."""
+def _after(plans: list[_TrainJob]) -> dict:
+    """The job each job waits for (None: none): the first one that trains its run, or the one whose lower layer it
+    reuses."""
     first = {}
     for job in plans:
         first.setdefault(job.run, job.key)
-    # a job waits for the one that trains its run, or for the run whose lower layer it reuses
-    after = {job.key: first[job.run] if first[job.run] != job.key else
-             first.get(job.base) if job.shares_lower() else None for job in plans}
+    return {job.key: first[job.run] if first[job.run] != job.key else
+            first.get(job.base) if job.shares_lower() else None for job in plans}
+
+
+def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains,
+                        progress: bool) -> dict:
+    """Train the jobs on `workers` processes, each once the job it waits for is done. Returns each job's settings
+    by key."""
+    after = _after(plans)
     waiting = sorted(plans, key=lambda j: -j.layers())  # the longest first, so that the last to finish is short
     running, trained = {}, {}
     bar = tqdm(total=len(plans), desc=f"train on {workers} processes", unit="run", disable=not progress,
@@ -653,9 +660,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         for _ in plans[1:]:
             stage()  # the other training stages: their time is in the first
     else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
-        trained_settings = {}
-        bases = {job.run for job in plans}
-        for job in sorted(plans, key=lambda j: j.shares_lower() and j.base in bases):
+        trained_settings, after = {}, _after(plans)
+        for job in sorted(plans, key=lambda j: after[j.key] is not None):
             stage(f"{'tune and ' if tune else ''}train {job.key}")
             trained_settings[job.key] = _train(job, preset, seed, gains, progress, datasets)
     results: dict = {job.key: job.summary(trained_settings[job.key]) for job in plans}

@@ -145,7 +145,7 @@ class Policy:
             # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from the upper's units to the lower's (the
             # layers may have been fit on different data)
             goals.append(upper.norm.convert(y, self._upper_channels, self.lower.norm))
-        self._goal = goals[0] if len(goals) == 1 else np.mean(goals, axis=0)
+        self._goal = np.mean(goals, axis=0)
 
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
         """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI."""
