@@ -836,12 +836,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
                          "short of its epochs stops at the first epoch "
-                         "past it and is reported so (default the preset's: quick 100, standard 150, paper 250; 0: "
+                         "past it and is reported so (default the preset's: quick 300, standard 300, paper 250; 0: "
                          "none)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
-                         "paper, and the hierarchies also under upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+"
-                         "upper-shift+long-rest+lower-noise+upper-ens4+upper-e75, the best found so far): paper, "
+                         "paper, and in the writing experiments the hierarchies also under "
+                         "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
+                         "upper-ens4+upper-e75, the best found so far): paper, "
                          "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, upper-noise, upper-shift, long-rest, upper-e200, upper-e75 (75 %% of the preset's "
                          "upper epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "

@@ -236,3 +236,11 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
     paper = Preset(episodes_per_condition=1, repetitions=1, epochs=30, upper_epochs=100, checkpoint_every=10, trials=1,
                    selection=5, size_scale=1.0, methods="core")
     assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100
+
+
+def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
+    results = run_experiment("wipe", TINY, tmp_path / "wipe", seed=1, progress=False, only=["prop1-f2fl"])
+    assert EXPERIMENTS["write-b"].found_recipe == FOUND_RECIPE and EXPERIMENTS["wipe"].found_recipe is None
+    assert set(results["methods"]) == {"prop1-f2fl"}  # the writing recipe is not run on the board
+    (m,) = results["methods"].values()
+    assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5

@@ -81,9 +81,9 @@ class Preset:
 
 PRESETS = {
     "quick": Preset(episodes_per_condition=4, repetitions=2, epochs=30, upper_epochs=400, checkpoint_every=10,
-                    trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4, train_budget_s=100.0),
+                    trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4, train_budget_s=300.0),
     "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
-                       trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=150.0),
+                       trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=300.0),
     "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
                     trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=250.0),
 }
@@ -134,6 +134,8 @@ class Experiment:
     """Which of PAPER_SIZES."""
     hierarchy_ar: tuple[int, int]
     """(upper, lower) autoregressive numbers of the hierarchies: experiment 2 used 5 and 1, experiment 4 5 and 5."""
+    found_recipe: str | None = None
+    """The departure from the paper run beside its recipe for the hierarchies when --recipes is not given."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -165,12 +167,6 @@ class Experiment:
         return [Task("wipe", repetitions=reps, tilt_deg=c) for c in conditions]
 
 
-EXPERIMENTS = {
-    "write-b": Experiment("write-b", "write", "B", "B", (5, 1)),
-    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1)),
-    "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1)),
-    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
-}
 
 
 @dataclass(frozen=True)
@@ -240,8 +236,17 @@ SELECTION_TRIALS = 3
 
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
-"""Issue 6's best departure so far (measured: the ablation in the README), run beside the paper's recipe for the
-hierarchies when --recipes is not given."""
+"""Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
+for the hierarchies of the writing experiments when --recipes is not given. Wiping runs the paper's recipe alone:
+it wipes 40 of 50 trials, the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations
+of the long wiping episodes do not fit the quick preset."""
+
+EXPERIMENTS = {
+    "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE),
+    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE),
+    "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
+    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
+}
 
 
 def recipe(name: str) -> Recipe:
@@ -590,7 +595,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
-        [("paper", m) for m in methods] + [(FOUND_RECIPE, m) for m in methods if m.model in HIERARCHIES]
+        [("paper", m) for m in methods] + [(experiment.found_recipe, m) for m in methods
+                                           if m.model in HIERARCHIES and experiment.found_recipe]
     jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
     # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
     timings_path = out / "timings.json"
