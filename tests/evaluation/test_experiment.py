@@ -9,7 +9,7 @@ from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
                                                run_experiment, selected_checkpoints)
 
-TINY = Preset(episodes_per_condition=1, repetitions=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
+TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
 
 
@@ -233,7 +233,7 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
         torch.save({"history": history}, run / member / "last.pt")
     (run / "config.json").write_text(json.dumps({"kind": "hierarchy", "layers": {"upper": ["upper", "upper-seed1"],
                                                                                  "lower": "lower"}}))
-    paper = Preset(episodes_per_condition=1, repetitions=1, epochs=30, upper_epochs=100, checkpoint_every=10, trials=1,
+    paper = Preset(episodes_per_condition=1, letters=1, epochs=30, upper_epochs=100, checkpoint_every=10, trials=1,
                    selection=5, size_scale=1.0, methods="core")
     assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100
 
@@ -244,3 +244,7 @@ def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
     assert set(results["methods"]) == {"prop1-f2fl"}  # the writing recipe is not run on the board
     (m,) = results["methods"].values()
     assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5
+    assert [t.repetitions for t in EXPERIMENTS["wipe"].tasks(PRESETS["quick"], [0, 10])] == [2, 2]  # the paper's
+    assert [t.repetitions for t in EXPERIMENTS["write-b"].tasks(PRESETS["quick"], [20])] == [2]  # two letters
+    assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["quick"], [20])] == [1]
+    assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["paper"], [20])] == [3]

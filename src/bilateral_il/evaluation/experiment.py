@@ -56,8 +56,9 @@ class Method:
 @dataclass(frozen=True)
 class Preset:
     episodes_per_condition: int
-    repetitions: int | None
-    """Letters (or wipes) per episode; None: the paper's (4 B's, 3 ABC's, 2 wipes)."""
+    letters: int | None
+    """Letters per episode, in whole texts (2: two B's, or one ABC); None: the paper's (4 B's, 3 ABC's). Wiping
+    episodes are the paper's (2 wipes)."""
     epochs: int
     """Of a flat model and of a hierarchy's lower layer."""
     upper_epochs: int
@@ -80,11 +81,11 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset(episodes_per_condition=4, repetitions=2, epochs=30, upper_epochs=400, checkpoint_every=10,
+    "quick": Preset(episodes_per_condition=4, letters=2, epochs=30, upper_epochs=400, checkpoint_every=10,
                     trials=3, selection=1, size_scale=0.5, methods="core", tune_trials=4, train_budget_s=300.0),
-    "standard": Preset(episodes_per_condition=3, repetitions=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
+    "standard": Preset(episodes_per_condition=3, letters=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=300.0),
-    "paper": Preset(episodes_per_condition=10, repetitions=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
+    "paper": Preset(episodes_per_condition=10, letters=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
                     trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=250.0),
 }
 
@@ -159,12 +160,13 @@ class Experiment:
                 core[3:] + baselines
         return core[:1] + hierarchies + [Method("lstm", "f2fl", ar20), core[3]] + baselines
 
-    def tasks(self, repetitions: int | None, conditions) -> list[Task]:
+    def tasks(self, preset: Preset, conditions) -> list[Task]:
         text = "ABC" if self.name == "write-xyz" else self.text
-        reps = repetitions or default_repetitions(self.kind, text or "")
         if self.kind == "write":
+            reps = default_repetitions(self.kind, text) if preset.letters is None else \
+                max(1, round(preset.letters / len(text)))
             return [Task("write", text, reps, paper_height_mm=c) for c in conditions]
-        return [Task("wipe", repetitions=reps, tilt_deg=c) for c in conditions]
+        return [Task("wipe", repetitions=default_repetitions(self.kind, ""), tilt_deg=c) for c in conditions]
 
 
 
@@ -627,7 +629,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             return out / folder, None
         if folder not in datasets:
             data, per_condition = out / folder, preset.episodes_per_condition * r.data_scale
-            tasks = experiment.tasks(preset.repetitions, trained)
+            tasks = experiment.tasks(preset, trained)
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
