@@ -179,13 +179,17 @@ def test_upper_select_keeps_the_candidate_whose_rollouts_pass_most(tmp_path, mon
     assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes  # resumed: nothing retrained
 
 
-def test_epochs_override_the_presets(tmp_path):
+def test_epochs_and_letters_override_the_presets(tmp_path):
+    from bilateral_il.data import load_dataset
+
     out = tmp_path / "epochs"
     results = run_experiment("write-b", TINY, out, seed=1, progress=False, only=["lstm-f2fl-ar1"], recipes=["paper"],
-                             epochs=3)
+                             epochs=3, letters=2)
     (m,) = results["methods"].values()
     assert m["epochs"]["model"] == {"trained": 3, "planned": 3, "budget_stopped": False} and TINY.epochs != 3
-    assert json.loads((out / "experiment.json").read_text())["preset_settings"]["epochs"] == 3
+    settings = json.loads((out / "experiment.json").read_text())["preset_settings"]
+    assert settings["epochs"] == 3 and settings["letters"] == 2 and TINY.letters == 1
+    assert load_dataset(out / "data")[0].meta["repetitions"] == 2  # two B's per demonstration
 
 
 def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_every_member(tmp_path):
@@ -239,12 +243,16 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
 
 
 def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
+    from bilateral_il.data import load_dataset
+
     results = run_experiment("wipe", TINY, tmp_path / "wipe", seed=1, progress=False, only=["prop1-f2fl"])
     assert EXPERIMENTS["write-b"].found_recipe == FOUND_RECIPE and EXPERIMENTS["wipe"].found_recipe is None
     assert set(results["methods"]) == {"prop1-f2fl"}  # the writing recipe is not run on the board
     (m,) = results["methods"].values()
     assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5
-    assert [t.repetitions for t in EXPERIMENTS["wipe"].tasks(PRESETS["quick"], [0, 10])] == [2, 2]  # the paper's
+    assert [t.repetitions for t in EXPERIMENTS["wipe"].tasks(TINY, [0, 10])] == [2, 2]  # the paper's, not letters
+    assert load_dataset(tmp_path / "wipe" / "data")[0].meta["repetitions"] == 2
+    assert main(["experiment", "wipe", "--letters", "6", "--out", str(tmp_path / "w6")]) == 2  # writing only
     assert [t.repetitions for t in EXPERIMENTS["write-b"].tasks(PRESETS["quick"], [20])] == [2]  # two letters
     assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["quick"], [20])] == [1]
     assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["paper"], [20])] == [3]

@@ -169,8 +169,6 @@ class Experiment:
         return [Task("wipe", repetitions=default_repetitions(self.kind, ""), tilt_deg=c) for c in conditions]
 
 
-
-
 @dataclass(frozen=True)
 class Recipe:
     """A departure from the paper's recipe (issue 6's ablations), applied on top of every method it runs with;
@@ -240,7 +238,7 @@ SELECTION_TRIALS = 3
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given. Wiping runs the paper's recipe alone:
-it wipes 40 of 50 trials, the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations
+it wipes 40 of 50 trials without a training budget, the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations
 of the long wiping episodes do not fit the quick preset."""
 
 EXPERIMENTS = {
@@ -543,11 +541,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
                    tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
                    trials: int | None = None, train_budget_s: float | None = None, epochs: int | None = None,
-                   workers: int = 1) -> dict:
+                   workers: int = 1, letters: int | None = None) -> dict:
     """preset_name: one of PRESETS, or a Preset (tests run the real pipeline on a tiny one). `only` restricts the
     methods by key; `recipes` runs each method under each of these recipes (the ablation of issue 6); None runs
-    every method under the paper's recipe and the hierarchies also under FOUND_RECIPE. `workers` > 1 trains that
-    many runs at once on processes of their own (one torch thread each; the runs and numbers are the same)."""
+    every method under the paper's recipe and the hierarchies also under the experiment's found recipe. `trials`,
+    `train_budget_s`, `epochs` and `letters` override the preset's. `workers` > 1 trains that many runs at once on
+    processes of their own (one torch thread each; the runs and numbers are the same)."""
     if name not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
     if isinstance(preset_name, Preset):
@@ -563,6 +562,10 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         preset = replace(preset, epochs=epochs)
     if train_budget_s is not None:  # 0: no budget
         preset = replace(preset, train_budget_s=train_budget_s or None)
+    if letters is not None:
+        if experiment.kind != "write":
+            raise ExperimentError(f"--letters {letters}: {name} wipes; its demonstrations are the paper's (2 wipes)")
+        preset = replace(preset, letters=letters)
     methods = experiment.methods(preset.methods)
     if only:
         unknown = sorted(set(only) - {m.key for m in methods})
