@@ -817,9 +817,10 @@ def build_parser() -> argparse.ArgumentParser:
                                     "20 mm; tilts 0, 10, 20 deg), train every method of the paper's tables, evaluate "
                                     "each at the trained and held-out conditions (60, 35 mm; 5, 15 deg) with perturbed "
                                     "trials, and write OUT/report.md, OUT/results.json and OUT/figures/. Presets: quick "
-                                    "(<= 15 min on 2 cores; Proposed I, LSTM AR 1 and 20, CW-RNN), standard (meant for <= 60 "
-                                    "min; the paper's main rows, one scheme each), paper (the paper's data and model sizes). Running the same command "
-                                    "again continues an interrupted experiment where it stopped.")
+                                    "(<= 15 min on 2 cores; Proposed I, LSTM AR 1 and 20, CW-RNN), standard (meant "
+                                    "for <= 60 min; the paper's main rows, one scheme each), paper (the paper's data "
+                                    "and model sizes). Running the same command again continues an interrupted "
+                                    "experiment where it stopped.")
     ex.add_argument("experiment", choices=("write-b", "write-abc", "write-xyz", "wipe"))
     ex.add_argument("--preset", choices=("quick", "standard", "paper"), default="quick")
     ex.add_argument("--out", required=True, help="experiment folder")
@@ -835,14 +836,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "standard 150, paper 300); with --train-budget-s, e.g. to give the baselines the "
                          "hierarchy's training time")
     ex.add_argument("--letters", type=_positive_int, default=None, metavar="N",
-                    help="writing: letters per demonstration, rounded to whole texts, at least one (default the preset's: "
-                         "quick 2, i.e. two B's or one ABC; standard and paper the paper's files, 4 B's or 3 ABC's; "
-                         "e.g. 6: two ABC's)")
+                    help="writing: letters per demonstration, rounded to whole texts, at least one (default the "
+                         "preset's: quick 2, i.e. two B's or one ABC; standard and paper the paper's files, 4 B's or "
+                         "3 ABC's; e.g. 6: two ABC's)")
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
-                         "short of its epochs stops at the first epoch "
-                         "past it and is reported so (default the preset's: quick 300, standard 300, paper 250; 0: "
-                         "none)")
+                         "short of its epochs stops at the first epoch past it and is reported so (default the "
+                         "preset's: quick 300, standard 300, paper 250; 0: none)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "

@@ -238,8 +238,8 @@ SELECTION_TRIALS = 3
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given. Wiping runs the paper's recipe alone:
-it wipes 40 of 50 trials without a training budget, the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations
-of the long wiping episodes do not fit the quick preset."""
+it wipes 40 of 50 trials without a training budget, the writing recipe's height shifts and rest are about the pen,
+and its 4x demonstrations of the long wiping episodes do not fit the quick preset."""
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE),
@@ -345,9 +345,9 @@ def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str,
     layers = _layers(run)
     name = "upper" if on_upper else list(layers)[-1]
     if name == "upper":  # an ensemble's members run at one epoch: one that each of them reached
-        history, *others = [_history(d) for d in _upper_members(run)]
-        last = min(h[-1]["epoch"] for h in [history, *others])
-        history = [h for h in history if h["epoch"] <= last]
+        histories = [_history(d) for d in _upper_members(run)]
+        last = min(h[-1]["epoch"] for h in histories)
+        history = [h for h in histories[0] if h["epoch"] <= last]
     else:
         history = _history(layers[name])
     return name, selected_checkpoints(history, preset.checkpoint_every, preset.selection)
