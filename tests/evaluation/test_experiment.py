@@ -192,15 +192,16 @@ def test_epochs_and_letters_override_the_presets(tmp_path):
     assert load_dataset(out / "data")[0].meta["repetitions"] == 2  # two B's per demonstration
 
 
-def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_every_member(tmp_path):
+def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_every_member(tmp_path):
     import torch
 
     torch.set_num_threads(1)  # as each worker process does
-    recipes = ["upper-noise", "paper", "upper-ens4+upper-e75", "hold"]  # hold: run time only, the paper's run
+    # hold: run time only, the paper's run; the ensemble's five layers train on both processes, one each
+    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75", "hold"]
     kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=recipes)
     one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
     two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
-    key = "prop1-f2fl+upper-ens4+upper-e75"
+    key = "prop1-f2fl+lower-noise+upper-ens4+upper-e75"
     run = tmp_path / "two" / "runs" / key
     uppers = json.loads((run / "config.json").read_text())["layers"]["upper"]
     assert uppers == ["upper", "upper-seed3", "upper-seed4", "upper-seed5"]
@@ -211,9 +212,8 @@ def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_ever
     # an upper-only recipe reuses the paper run's lower layer (listed first, it still trains after that run)
     for where in ("one", "two"):
         paper_lower = tmp_path / where / "runs" / "prop1-f2fl" / "lower" / "last.pt"
-        for upper_only in (key, "prop1-f2fl+upper-noise"):
-            lower = tmp_path / where / "runs" / upper_only / "lower" / "last.pt"
-            assert lower.read_bytes() == paper_lower.read_bytes(), (where, upper_only)
+        lower = tmp_path / where / "runs" / "prop1-f2fl+upper-noise" / "lower" / "last.pt"
+        assert lower.read_bytes() == paper_lower.read_bytes(), where
     assert two["methods"]["prop1-f2fl+hold"]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
     timings = json.loads((tmp_path / "one" / "timings.json").read_text())
     assert timings["train prop1-f2fl+upper-noise"] > 0  # labelled by the run trained, in dependency order
@@ -223,6 +223,14 @@ def test_runs_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_ever
             a = torch.load(last, weights_only=False)["model"]
             b = torch.load(tmp_path / "two" / last.relative_to(tmp_path / "one"), weights_only=False)["model"]
             assert all(torch.equal(a[p], b[p]) for p in a), last
+    # killed after the lower layer's process wrote the manifest (it names "upper" alone) and before the members'
+    # were listed: the resumed experiment lists them again and retrains nothing
+    manifest = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": "lower"}}))
+    mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
+    run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
+    assert json.loads((run / "config.json").read_text())["layers"]["upper"] == uppers
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
 
 
 def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):

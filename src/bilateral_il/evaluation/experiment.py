@@ -30,7 +30,7 @@ from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
 from ..runtime.policy import upper_dirs
-from ..training.runs import HIERARCHIES, train_run, upper_layer_names
+from ..training.runs import HIERARCHIES, train_run, upper_layer_names, write_hierarchy_manifest
 from .dagger import dagger
 from .evaluate import condition_key, evaluate
 from .select import select_upper
@@ -449,6 +449,16 @@ class _TrainJob:
         return (self.settings.get("upper_ensemble") or 1) * recipe(self.recipe_name).upper_candidates + \
             (0 if self.shares_lower() else 1)
 
+    def parts(self, seed: int) -> list[str | None]:
+        """What trains on a process of its own: a hierarchy's lower layer and each upper layer of its ensemble apart
+        (the layers learn independently, the paper's point), so that one run's layers use both cores; [None]: the
+        whole job at once (a flat model, a reused or tuned run, one that selects, refines or shares layers)."""
+        chosen = recipe(self.recipe_name)
+        if self.method.model not in HIERARCHIES or self.reused or self.tune_dir is not None or self.shares_lower() \
+                or chosen.upper_candidates > 1 or chosen.dagger_rounds:
+            return [None]
+        return ["lower", *upper_layer_names(self.settings, seed)]
+
     def summary(self, settings: dict) -> dict:
         return {"run_dir": str(self.run), "train_seconds": _train_seconds(self.run), "settings": settings,
                 "recipe": self.recipe_name, "data": str(self.data), "epochs": _epochs(self.run)}
@@ -461,9 +471,9 @@ def _one_torch_thread() -> None:
 
 
 def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
-           datasets: dict | None = None) -> dict:
-    """Train (or resume) one job's run; returns its settings (with --tune, the tuned sizes in them). `datasets`:
-    demonstrations already loaded, by folder name."""
+           datasets: dict | None = None, part: str | None = None) -> dict:
+    """Train (or resume) one job's run, or the one layer `part` of it (one of `job.parts`); returns its settings
+    (with --tune, the tuned sizes in them). `datasets`: demonstrations already loaded, by folder name."""
     m, run, chosen, settings = job.method, job.run, recipe(job.recipe_name), dict(job.settings)
     if job.reused:
         return settings
@@ -475,6 +485,14 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
         return loaded[folder.name]
 
     data = job.data
+    if part is not None:  # the manifest is written once every part is done (_train_on_processes)
+        lower = part == "lower"
+        if not _done(run / part, settings["epochs" if lower else "upper_epochs"]):
+            folder = job.lower_data if lower else data
+            train_run(run, episodes(folder), m.model, m.scheme, settings, seed, str(folder), progress=progress,
+                      layer="lower" if lower else "upper",
+                      member=None if lower else upper_layer_names(settings, seed).index(part))
+        return settings
     if job.tune_dir is not None:
         settings |= tuned_sizes(m, preset, episodes(data), job.tune_dir, seed, progress)
     if not _trained(run, settings, m.model in HIERARCHIES, seed):
@@ -510,28 +528,37 @@ def _after(plans: list[_TrainJob]) -> dict:
 
 def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains,
                         progress: bool) -> dict:
-    """Train the jobs on `workers` processes, each once the job it waits for is done. Returns each job's settings
-    by key."""
+    """Train the jobs on `workers` processes, a hierarchy's layers each on its own (`_TrainJob.parts`), each job
+    once the job it waits for is done. Returns each job's settings by key."""
     after = _after(plans)
-    waiting = sorted(plans, key=lambda j: -j.layers())  # the longest first, so that the last to finish is short
+    # the longest jobs first, a hierarchy's lower layer before its upper ones, so that the last to finish is short
+    waiting = [(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)]
+    parts_left = {job.key: len(job.parts(seed)) for job in plans}
     running, trained = {}, {}
-    bar = tqdm(total=len(plans), desc=f"train on {workers} processes", unit="run", disable=not progress,
+    bar = tqdm(total=len(waiting), desc=f"train on {workers} processes", unit="layer", disable=not progress,
                position=1, leave=False)
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_one_torch_thread) as pool:
         while waiting or running:
-            for job in [j for j in waiting if after[j.key] is None or after[j.key] in trained]:
-                waiting.remove(job)
-                running[pool.submit(_train, job, preset, seed, gains)] = job
+            for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
+                waiting.remove((job, part))
+                running[pool.submit(_train, job, preset, seed, gains, part=part)] = job, part
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
-                job = running.pop(future)
+                job, part = running.pop(future)
                 if future.exception() is not None:  # what has not started is not started; the error propagates
                     for queued in running:
                         queued.cancel()
-                trained[job.key] = future.result()
+                settings = future.result()
+                parts_left[job.key] -= 1
+                if not parts_left[job.key]:
+                    if part is not None:
+                        write_hierarchy_manifest(job.run, job.method.model, job.method.scheme,
+                                                 uppers=upper_layer_names(settings, seed))
+                    trained[job.key] = settings
                 bar.update()
-            busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") for f, j in running.items() if f.running()]
+            busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") + (f" {p}" if p else "")
+                    for f, (j, p) in running.items() if f.running()]
             bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
     bar.close()
     return trained
@@ -664,7 +691,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen)[0],
                                lower_demonstrations(chosen)[0], out / "tune" / key_ if tune else None,
                                out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None))
-    if workers > 1 and len(plans) > 1:
+    if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
         stage()
         trained_settings = _train_on_processes(plans, workers, preset, seed, gains, progress)
         _one_torch_thread()  # this process evaluates now, beside whatever else runs: two threads would contend

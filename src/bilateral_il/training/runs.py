@@ -238,14 +238,15 @@ SIZE_KEYS = tuple(dict.fromkeys(k for sizes in DEFAULT_SIZES.values() for k in s
 
 def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, settings: dict, seed: int = 0,
               data_source: str = "", force: bool = False, progress: bool = True, layer: str | None = None,
-              lower_from: Path | None = None, stop_after_epoch: int | None = None) -> dict:
+              lower_from: Path | None = None, stop_after_epoch: int | None = None, member: int | None = None) -> dict:
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
-    (or one of them; the lower one possibly copied from another run). `settings` holds the training options and
-    sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size, upper_batch_size, chunk,
-    checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight, upper_grid_phases,
-    goal_noise, lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps,
-    upper_height_shifts_mm, upper_ensemble, max_train_seconds (per layer and member), hidden, …,
-    upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
+    (or one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper", only the
+    k-th layer of the upper ensemble, and the caller writes the manifest once every member is trained). `settings`
+    holds the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
+    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
+    lower_angle_weight, upper_grid_phases, goal_noise, lower_input_noise, upper_input_noise, upper_velocity_noise,
+    upper_torque_noise, upper_time_warps, upper_height_shifts_mm, upper_ensemble, max_train_seconds (per layer and
+    member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
@@ -277,12 +278,14 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
         # an upper-layer ensemble: its members differ only in their seed
         members = upper_layer_names(settings, seed) if name == "upper" else [name]
-        for k, member in enumerate(members):
-            layer_dir = run if name == "model" else run / member
-            results[member] = train_layer(layer_dir, episodes, model_cfg, replace(cfg, seed=seed + k), grid,
+        for k, folder in enumerate(members):
+            if member is not None and name == "upper" and k != member:
+                continue
+            layer_dir = run if name == "model" else run / folder
+            results[folder] = train_layer(layer_dir, episodes, model_cfg, replace(cfg, seed=seed + k), grid,
                                           data_source, force and lower_from is None, progress, stop_after_epoch,
                                           max_train_seconds=pick("max_train_seconds"))
-    if "model" not in layers:
+    if "model" not in layers and member is None:
         write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from),
                                  upper_layer_names(settings, seed) if "upper" in want else None)
     return results
