@@ -855,9 +855,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
     ex.add_argument("--jobs", type=_positive_int, default=2,
-                    help="train this many runs or layers at once (a hierarchy's lower layer and each upper "
-                         "layer apart), each on its own process with one torch thread (default 2; the same numbers "
-                         "as 1, which trains them one after another)")
+                    help="train and evaluate this many runs or layers at once (a hierarchy's lower layer and "
+                         "each upper layer apart; a method is evaluated once trained), each on its own process with "
+                         "one torch thread (default 2; the same numbers as 1, which does one after another)")
     ex.add_argument("--force", action="store_true", help="replace a folder that holds another experiment")
     ex.add_argument("--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)

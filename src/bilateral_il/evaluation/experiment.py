@@ -19,6 +19,7 @@ import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
@@ -516,6 +517,40 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
     return settings
 
 
+def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,
+              trajectories: dict | None = None, progress: bool = False) -> dict:
+    """Evaluate (or read back) one trained job at every condition into out/eval/<key>: what results.json keeps of
+    it beside its training. `trajectories` (write-xyz): a direct-teaching trajectory per height drives the lower
+    layer."""
+    chosen, run, eval_dir = recipe(job.recipe_name), job.run, out / "eval" / job.key
+    interpolate, every = chosen.interpolate, chosen.upper_measure_every
+    # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
+    # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
+    # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
+    on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
+    selected, ckpts = _tested_checkpoints(run, preset, on_upper)
+    if trajectories is None:
+        info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
+                                                interpolate, progress=progress, upper_measure_every=every,
+                                                checkpoints_of="upper" if on_upper else "lower")
+        per_condition = info["per_condition"]
+    else:
+        per_condition = {}
+        for cond in conditions:
+            trajectory, duration_s = trajectories[next(iter(cond.values()))]
+            sub = eval_dir / condition_key(cond)
+            info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
+                                               trajectory, progress,
+                                               task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
+            per_condition.update(info["per_condition"])
+    metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
+    return {"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
+            "letter_success_rate": _letter_rates(eval_dir),
+            "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
+            "checkpoints_of": selected, "eval_dir": str(eval_dir)} | \
+        {k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")}
+
+
 def _after(plans: list[_TrainJob]) -> dict:
     """The job each job waits for (None: none): the first one that trains its run, or the one whose lower layer it
     reuses."""
@@ -526,17 +561,18 @@ def _after(plans: list[_TrainJob]) -> dict:
             first.get(job.base) if job.shares_lower() else None for job in plans}
 
 
-def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains,
-                        progress: bool) -> dict:
+def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains, progress: bool,
+                        evaluation) -> tuple[dict, dict]:
     """Train the jobs on `workers` processes, a hierarchy's layers each on its own (`_TrainJob.parts`), each job
-    once the job it waits for is done. Returns each job's settings by key."""
+    once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, behind the
+    training queued by then. Returns each job's settings and its evaluation, by key."""
     after = _after(plans)
     # the longest jobs first, a hierarchy's lower layer before its upper ones, so that the last to finish is short
     waiting = [(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)]
     parts_left = {job.key: len(job.parts(seed)) for job in plans}
-    running, trained = {}, {}
-    bar = tqdm(total=len(waiting), desc=f"train on {workers} processes", unit="layer", disable=not progress,
-               position=1, leave=False)
+    running, trained, evaluated = {}, {}, {}
+    bar = tqdm(total=len(waiting) + len(plans), desc=f"train and eval on {workers} processes", unit="task",
+               disable=not progress, position=1, leave=False)
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                              initializer=_one_torch_thread) as pool:
         while waiting or running:
@@ -549,6 +585,10 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                 if future.exception() is not None:  # what has not started is not started; the error propagates
                     for queued in running:
                         queued.cancel()
+                bar.update()
+                if part == "eval":
+                    evaluated[job.key] = future.result()
+                    continue
                 settings = future.result()
                 parts_left[job.key] -= 1
                 if not parts_left[job.key]:
@@ -556,12 +596,12 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                         write_hierarchy_manifest(job.run, job.method.model, job.method.scheme,
                                                  uppers=upper_layer_names(settings, seed))
                     trained[job.key] = settings
-                bar.update()
+                    running[pool.submit(evaluation, job)] = job, "eval"
             busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") + (f" {p}" if p else "")
                     for f, (j, p) in running.items() if f.running()]
             bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
     bar.close()
-    return trained
+    return trained, evaluated
 
 
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
@@ -691,12 +731,14 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen)[0],
                                lower_demonstrations(chosen)[0], out / "tune" / key_ if tune else None,
                                out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None))
+    evaluated = None
     if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
-        stage()
-        trained_settings = _train_on_processes(plans, workers, preset, seed, gains, progress)
-        _one_torch_thread()  # this process evaluates now, beside whatever else runs: two threads would contend
-        for _ in plans[1:]:
-            stage()  # the other training stages: their time is in the first
+        stage(f"train and eval on {workers} processes")
+        evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
+                             trajectories=trajectories)
+        trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation)
+        for _ in plans[1:] + plans:
+            stage()  # the other training and evaluation stages: their time is in the first
     else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
         trained_settings, after = {}, _after(plans)
         for job in sorted(plans, key=lambda j: after[j.key] is not None):
@@ -704,38 +746,13 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             trained_settings[job.key] = _train(job, preset, seed, gains, progress, datasets)
     results: dict = {job.key: job.summary(trained_settings[job.key]) for job in plans}
 
-    for recipe_name, m, key_ in jobs:
-        stage()
-        chosen = recipe(recipe_name)
-        interpolate, every = chosen.interpolate, chosen.upper_measure_every
-        run = Path(results[key_]["run_dir"])
-        # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
-        # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
-        # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
-        on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
-        selected, ckpts = _tested_checkpoints(run, preset, on_upper)
-        eval_dir = out / "eval" / key_
-        if trajectories is None:
-            info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                    interpolate, progress=progress, upper_measure_every=every,
-                                                    checkpoints_of="upper" if on_upper else "lower")
-            per_condition = info["per_condition"]
-        else:  # one direct-teaching trajectory per height drives the lower layer
-            per_condition = {}
-            for cond in conditions:
-                trajectory, duration_s = trajectories[cond[key]]
-                sub = eval_dir / condition_key(cond)
-                info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
-                                                   trajectory, progress,
-                                                   task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
-                per_condition.update(info["per_condition"])
-        results[key_].update({"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
-                              "letter_success_rate": _letter_rates(eval_dir),
-                              "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
-                              "checkpoints_of": selected,
-                              "eval_dir": str(eval_dir)})
-        metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
-        results[key_].update({k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")})
+    if evaluated is None:  # one after another, in the main process
+        evaluated = {}
+        for job in plans:
+            stage(f"eval {job.key}")
+            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress)
+    for job in plans:
+        results[job.key].update(evaluated[job.key])
 
     stage()  # report
     summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
@@ -801,8 +818,13 @@ def figures(out: Path, summary: dict, episodes) -> None:
             pe_figure_for_trial(episodes, same[0], trial[0], ["j1.pos", "j1.vel", "j1.torque"], fig / "pe-divergence.png")
 
 
-def _stage_minutes(s: dict, kind: str) -> str:
-    return f"{sum(v for k, v in s['stage_seconds'].items() if kind in k.split(' ')[0:3]) / 60:.1f}"
+def _stage_minutes(s: dict) -> str:
+    """Minutes collecting, training and evaluating ("training and evaluation" where they ran together: --jobs)."""
+    together = lambda k: k.startswith("train and eval")  # noqa: E731
+    kinds = {"collect": lambda k: k == "collect", "training": lambda k: "train" in k.split()[:3] and not together(k),
+             "training and evaluation": together, "evaluation": lambda k: k.startswith("eval ")}
+    seconds = {kind: sum(v for k, v in s["stage_seconds"].items() if test(k)) for kind, test in kinds.items()}
+    return ", ".join(f"{kind} {t / 60:.1f}" for kind, t in seconds.items() if t > 0 or kind == "collect") + " min"
 
 
 def _pct(x: float | None) -> str:
@@ -872,9 +894,7 @@ def report_markdown(s: dict) -> str:
     unit = "mm" if s["conditions"]["key"] == "paper_height_mm" else "deg"
     lines = [f"# {s['experiment']} ({s['preset']} preset)", "",
              f"`bil experiment {s['experiment']} --preset {s['preset']} --seed {s['seed']}` on {s['date']}, "
-             f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min of wall time in all (collect "
-             f"{_stage_minutes(s, 'collect')}, training {_stage_minutes(s, 'train')}, evaluation "
-             f"{_stage_minutes(s, 'eval')} min).", "",
+             f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min of wall time in all ({_stage_minutes(s)}).", "",
              "## Success rate per condition", "",
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({s['preset_settings']['trials']} "
              f"perturbed trials per condition × {s['preset_settings']['selection']} selected checkpoint(s)).", "",
