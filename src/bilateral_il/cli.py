@@ -849,8 +849,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
                          "upper-ens4+upper-e75, the best found so far): paper, "
                          "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
-                         "lower-aw, upper-noise, upper-shift, long-rest, upper-e200, upper-e75 (75 %% of the preset's "
-                         "upper epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
+                         "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
+                         "and torques), upper-shift, long-rest, upper-e200, upper-e75 (75 %% of the preset's upper "
+                         "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")

@@ -215,6 +215,9 @@ RECIPES = {
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
     "upper-noise": Recipe(train={"upper_input_noise": 0.2}),
+    # after upper-noise in a combination: the angles' noise small, so that the paper's height stays readable
+    "upper-angle-noise": Recipe(train={"upper_input_noise": 0.05, "upper_velocity_noise": 0.2,
+                                       "upper_torque_noise": 0.2}),
     "upper-b8": Recipe(train={"upper_batch_size": 8}),
     "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
