@@ -12,6 +12,7 @@ would train with these settings, at its own seed.
 
 import argparse
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -31,6 +32,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)  # as bil experiment's processes
     request = json.loads((args.exp / "experiment.json").read_text())
+    if request.get("tune"):
+        raise SystemExit(f"{args.exp}: tuned with --tune; this script retrains with the preset's sizes only")
     experiment, preset = EXPERIMENTS[request["experiment"]], Preset(**request["preset_settings"])
     runs = [r for r in (args.exp / "runs").iterdir() if "+" in r.name and r.name.startswith("prop")]
     if len(runs) != 1:
@@ -46,8 +49,8 @@ def main() -> None:
     names = upper_layer_names(settings, request["seed"])
     members = range(len(names)) if args.members is None else [int(k) for k in args.members.split(",")]
     if not (args.dst / "lower").exists():
-        staging = args.dst / f"lower.copying-{min(members)}"  # two processes may start at once
-        shutil.copytree(src / "lower", staging, dirs_exist_ok=True)
+        staging = args.dst / f"lower.copying-{os.getpid()}"  # two processes may start at once
+        shutil.copytree(src / "lower", staging)
         try:
             staging.rename(args.dst / "lower")
         except OSError:
@@ -57,7 +60,8 @@ def main() -> None:
         train_run(args.dst, episodes, method.model, method.scheme, settings, request["seed"], data, progress=False,
                   layer="upper", member=k)
         print(f"{args.dst / names[k]}: trained")
-    write_hierarchy_manifest(args.dst, method.model, method.scheme, uppers=names)
+    if all((args.dst / name / "metrics.json").exists() for name in names):  # bil eval reads whole ensembles only
+        write_hierarchy_manifest(args.dst, method.model, method.scheme, uppers=names)
 
 
 if __name__ == "__main__":

@@ -132,6 +132,7 @@ def test_tune_then_train_one_method(tmp_path):
     assert study["hidden"] == m["settings"]["hidden"] and m["settings"]["hidden"] != 10  # Optuna's, not the preset's
 
 
+@pytest.mark.slow  # 3 DAgger rounds of 100 epochs; bil dagger itself is tested in test_dagger.py
 def test_a_dagger_recipe_refines_the_upper_layer_and_counts_its_rollouts(tmp_path):
     out = tmp_path / "dagger"
     results = run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["dagger"])
@@ -225,14 +226,15 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_upper_ensemble_
             a = torch.load(last, weights_only=False)["model"]
             b = torch.load(tmp_path / "two" / last.relative_to(tmp_path / "one"), weights_only=False)["model"]
             assert all(torch.equal(a[p], b[p]) for p in a), last
-    # killed after the lower layer's process wrote the manifest (it names "upper" alone) and before the members'
+    # killed after the lower layer's process wrote the manifest (it names "upper" alone) and before the members
     # were listed: the resumed experiment lists them again and retrains nothing
     manifest = json.loads((run / "config.json").read_text())
-    (run / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": "lower"}}))
     mtimes = {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")}
-    run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
-    assert json.loads((run / "config.json").read_text())["layers"]["upper"] == uppers
-    assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
+    for workers in (2, 1):
+        (run / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": "lower"}}))
+        run_experiment("write-b", TINY, tmp_path / "two", workers=workers, **kwargs)
+        assert json.loads((run / "config.json").read_text())["layers"]["upper"] == uppers, workers
+        assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
 
 
 def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
@@ -252,17 +254,21 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
     assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100
 
 
-def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
-    from bilateral_il.data import load_dataset
-
-    results = run_experiment("wipe", TINY, tmp_path / "wipe", seed=1, progress=False, only=["prop1-f2fl"])
+def test_wiping_keeps_the_papers_demonstrations_and_the_quick_preset_two_letters(tmp_path):
     assert EXPERIMENTS["write-b"].found_recipe == FOUND_RECIPE and EXPERIMENTS["wipe"].found_recipe is None
-    assert set(results["methods"]) == {"prop1-f2fl"}  # the writing recipe is not run on the board
-    (m,) = results["methods"].values()
-    assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5
     assert [t.repetitions for t in EXPERIMENTS["wipe"].tasks(TINY, [0, 10])] == [2, 2]  # the paper's, not letters
-    assert load_dataset(tmp_path / "wipe" / "data")[0].meta["repetitions"] == 2
     assert main(["experiment", "wipe", "--letters", "6", "--out", str(tmp_path / "w6")]) == 2  # writing only
     assert [t.repetitions for t in EXPERIMENTS["write-b"].tasks(PRESETS["quick"], [20])] == [2]  # two letters
     assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["quick"], [20])] == [1]
     assert [t.repetitions for t in EXPERIMENTS["write-abc"].tasks(PRESETS["paper"], [20])] == [3]
+
+
+@pytest.mark.slow  # about 60 s on a fast machine, 4 min on a slow one; write-b's end to end covers every stage
+def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
+    from bilateral_il.data import load_dataset
+
+    results = run_experiment("wipe", TINY, tmp_path / "wipe", seed=1, progress=False, only=["prop1-f2fl"])
+    assert set(results["methods"]) == {"prop1-f2fl"}  # the writing recipe is not run on the board
+    (m,) = results["methods"].values()
+    assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5
+    assert load_dataset(tmp_path / "wipe" / "data")[0].meta["repetitions"] == 2

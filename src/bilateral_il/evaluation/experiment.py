@@ -517,7 +517,14 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
                       **_shared_lower(job, settings))
     if chosen.dagger_rounds and m.model in HIERARCHIES:  # resumes; finished rounds are skipped
         dagger(run, gains, chosen.dagger_rounds, seed=seed, data=data, progress=progress)
+    if job.parts(seed) != [None]:  # a run that --jobs 2 may have split and left before listing its members
+        _list_members(job, settings, seed)
     return settings
+
+
+def _list_members(job: _TrainJob, settings: dict, seed: int) -> None:
+    """The manifest of a hierarchy run trained in parts, once every part is done: its upper layers by name."""
+    write_hierarchy_manifest(job.run, job.method.model, job.method.scheme, uppers=upper_layer_names(settings, seed))
 
 
 def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,
@@ -576,8 +583,8 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     running, trained, evaluated = {}, {}, {}
     bar = tqdm(total=len(waiting) + len(plans), desc=f"train and eval on {workers} processes", unit="task",
                disable=not progress, position=1, leave=False)
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_one_torch_thread) as pool:
+    with bar, ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=_one_torch_thread) as pool:
         while waiting or running:
             for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
                 waiting.remove((job, part))
@@ -596,14 +603,12 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                 parts_left[job.key] -= 1
                 if not parts_left[job.key]:
                     if part is not None:
-                        write_hierarchy_manifest(job.run, job.method.model, job.method.scheme,
-                                                 uppers=upper_layer_names(settings, seed))
+                        _list_members(job, settings, seed)
                     trained[job.key] = settings
                     running[pool.submit(evaluation, job)] = job, "eval"
             busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") + (f" {p}" if p else "")
                     for f, (j, p) in running.items() if f.running()]
             bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
-    bar.close()
     return trained, evaluated
 
 
@@ -827,7 +832,8 @@ def _stage_minutes(s: dict) -> str:
     kinds = {"collect": lambda k: k == "collect", "training": lambda k: "train" in k.split()[:3] and not together(k),
              "training and evaluation": together, "evaluation": lambda k: k.startswith("eval ")}
     seconds = {kind: sum(v for k, v in s["stage_seconds"].items() if test(k)) for kind, test in kinds.items()}
-    return ", ".join(f"{kind} {t / 60:.1f}" for kind, t in seconds.items() if t > 0 or kind == "collect") + " min"
+    return ", ".join(f"{kind} {t / 60:.1f}" for kind, t in seconds.items()
+                     if round(t / 60, 1) > 0 or kind == "collect") + " min"  # not the stages run inside another
 
 
 def _pct(x: float | None) -> str:

@@ -253,6 +253,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
     layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
                            bool(pick("upper_residual", False)))
+    if member is not None and (layer != "upper" or not 0 <= member < len(upper_layer_names(settings, seed))):
+        raise RunError(f"member {member}: one of the upper layers 0 … {len(upper_layer_names(settings, seed)) - 1}, "
+                       f"with layer 'upper' (got layer {layer!r})")
     want = ["model"] if "model" in layers else ([layer] if layer else ["upper", "lower"])
     if lower_from is not None:
         copy_lower(Path(lower_from), run, model, force)
