@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from bilateral_il.data import load_dataset
-from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, method_settings, recipe
+from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, recipe, recipe_settings
 from bilateral_il.training.runs import train_run, upper_layer_names, write_hierarchy_manifest
 
 
@@ -41,10 +41,8 @@ def main() -> None:
     src = runs[0]
     key, recipe_name = src.name.split("+", 1)
     method = next(m for m in experiment.methods("all") if m.key == key)
-    chosen = recipe(recipe_name)
-    settings = method_settings(method, experiment, preset) | chosen.train
-    settings["upper_epochs"] = max(1, round(settings["upper_epochs"] * chosen.upper_epoch_scale))
-    settings = settings | {"max_train_seconds": None} | args.overrides
+    settings = recipe_settings(method, experiment, preset, recipe(recipe_name)) | {"max_train_seconds": None} | \
+        args.overrides
     data = json.loads((src / "upper" / "config.json").read_text())["data"]
     names = upper_layer_names(settings, request["seed"])
     members = range(len(names)) if args.members is None else [int(k) for k in args.members.split(",")]

@@ -17,6 +17,7 @@ import multiprocessing
 import platform
 import shutil
 import time
+from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
@@ -288,6 +289,14 @@ def method_settings(method: Method, experiment: Experiment, preset: Preset) -> d
         sizes["hidden"] = max(1, round(sizes["hidden"] / sizes["modules"])) * sizes["modules"]
     return {"epochs": preset.epochs, "upper_epochs": preset.upper_epochs, "checkpoint_every": preset.checkpoint_every,
             "max_train_seconds": preset.train_budget_s, **sizes, **method.settings}
+
+
+def recipe_settings(method: Method, experiment: Experiment, preset: Preset, chosen: Recipe) -> dict:
+    """What a method trains with under a recipe: method_settings, the recipe's training options, its upper epochs."""
+    settings = method_settings(method, experiment, preset) | chosen.train
+    if method.model in HIERARCHIES and chosen.upper_epoch_scale != 1.0:
+        settings["upper_epochs"] = max(1, round(settings["upper_epochs"] * chosen.upper_epoch_scale))
+    return settings
 
 
 def tuned_sizes(method: Method, preset: Preset, episodes, out: Path, seed: int, progress: bool) -> dict:
@@ -579,7 +588,7 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     after = _after(plans)
     # the longest jobs first, a hierarchy's lower layer before its upper ones, so that the last to finish is short
     waiting = [(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)]
-    parts_left = {job.key: len(job.parts(seed)) for job in plans}
+    parts_left = Counter(job.key for job, _ in waiting)
     running, trained, evaluated = {}, {}, {}
     bar = tqdm(total=len(waiting) + len(plans), desc=f"train and eval on {workers} processes", unit="task",
                disable=not progress, position=1, leave=False)
@@ -731,9 +740,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         # Recipes that change only the run time share the run of the same data and training.
         trained_as = [r for r in recipe_name.split("+") if not RECIPES[r].run_time_only] or ["paper"]
         run = out / "runs" / (m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
-        settings = method_settings(m, experiment, preset) | chosen.train
-        if m.model in HIERARCHIES and chosen.upper_epoch_scale != 1.0:
-            settings["upper_epochs"] = max(1, round(settings["upper_epochs"] * chosen.upper_epoch_scale))
+        settings = recipe_settings(m, experiment, preset, chosen)
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
         plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen)[0],

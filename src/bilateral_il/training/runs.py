@@ -253,9 +253,10 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
     layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
                            bool(pick("upper_residual", False)))
-    if member is not None and (layer != "upper" or not 0 <= member < len(upper_layer_names(settings, seed))):
-        raise RunError(f"member {member}: one of the upper layers 0 … {len(upper_layer_names(settings, seed)) - 1}, "
-                       f"with layer 'upper' (got layer {layer!r})")
+    uppers = upper_layer_names(settings, seed)
+    if member is not None and (layer != "upper" or not 0 <= member < len(uppers)):
+        raise RunError(f"member {member}: one of the upper layers 0 … {len(uppers) - 1}, with layer 'upper' "
+                       f"(got layer {layer!r})")
     want = ["model"] if "model" in layers else ([layer] if layer else ["upper", "lower"])
     if lower_from is not None:
         copy_lower(Path(lower_from), run, model, force)
@@ -280,9 +281,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                           lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
         # an upper-layer ensemble: its members differ only in their seed
-        members = upper_layer_names(settings, seed) if name == "upper" else [name]
+        members = uppers if name == "upper" else [name]
         for k, folder in enumerate(members):
-            if member is not None and name == "upper" and k != member:
+            if member is not None and k != member:  # member implies layer "upper" (checked above)
                 continue
             layer_dir = run if name == "model" else run / folder
             results[folder] = train_layer(layer_dir, episodes, model_cfg, replace(cfg, seed=seed + k), grid,
@@ -290,7 +291,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                                           max_train_seconds=pick("max_train_seconds"))
     if "model" not in layers and member is None:
         write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from),
-                                 upper_layer_names(settings, seed) if "upper" in want else None)
+                                 uppers if "upper" in want else None)
     return results
 
 
