@@ -268,7 +268,7 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
                  "upper_grid_phases", "goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
-                 "upper_height_shifts_mm", "upper_ensemble", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shifts_mm", "upper_height_shift_descent", "upper_ensemble", *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -685,6 +685,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "sequence with both arms' tips moved up by these heights (e.g. -12,12; negative: down), joint "
                          "angles by the arm's kinematics, velocities and torques as recorded, so that it finds the "
                          "paper by touch rather than by the trained heights (default none)")
+    tr.add_argument("--upper-height-shift-descent", action="store_true", default=None,
+                    help="with --upper-height-shifts-mm: keep each shifted sequence's hover start and descent speed "
+                         "(its descent stretched to the new depth, the shift growing along it), as an episode at an "
+                         "untrained height starts (default: the whole sequence shifted, hover pose included)")
     tr.add_argument("--upper-ensemble", type=int, default=None, metavar="K",
                     help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
                          "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "

@@ -229,6 +229,8 @@ RECIPES = {
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
     "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
     "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
+    # after upper-shift in a combination: the shifted sequences start from the hover pose, as a held-out height does
+    "upper-shift-descent": Recipe(train={"upper_height_shift_descent": True}),
     "long-rest": Recipe(rest_s=2.5),
     "upper-e200": Recipe(train={"upper_epochs": 200}),
     "upper-select": Recipe(upper_candidates=4),

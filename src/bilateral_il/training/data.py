@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..data.preprocess import MODEL_PERIOD_S
 from ..models import GoalSpec, Scheme
 from ..sim.kinematics import forward, inverse
 
@@ -28,21 +29,44 @@ def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
     return out
 
 
-def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int) -> np.ndarray:
-    """The sequence (SI) as if the task stood shift_mm higher: both arms' joint angles moved so that each tip
-    is that much higher at every step (the simulated arm's closed-form kinematics); velocities and torques kept
-    as they were, since the contact torques, not the height, say when the pen touches."""
+def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool = False,
+                   dt_s: float = MODEL_PERIOD_S) -> np.ndarray:
+    """The sequence (SI, one step per dt_s) as if the task stood shift_mm higher: both arms' joint angles moved so
+    that each tip is that much higher at every step (the simulated arm's closed-form kinematics); velocities and
+    torques kept as they were, since the contact torques, not the height, say when the pen touches.
+
+    With descent, the sequence keeps the demonstrations' hover start and descent speed, as an episode recorded at
+    that height would: the descent up to the follower's first contact (its tip first within 1 mm of its lowest
+    point) is stretched in time to the new depth, the shift grows along it from 0 to shift_mm, and the
+    velocities follow (scaled by the stretch, plus the rate of the added angles)."""
     if n_joints != 3:
         raise ValueError(f"height shifts need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    follower = [3 * j for j in range(n_joints)]
+    profile = np.full(len(s), shift_mm / 1000.0)
+    if descent:
+        z = forward(s[:, follower])[:, 2]
+        contact = int(np.argmax(z <= z.min() + 1e-3))
+        depth = z[0] - z[contact]
+        steps = int(round(contact * (depth - shift_mm / 1000.0) / depth)) if depth > 0 else 0
+        if contact < 1 or steps < 1:
+            raise ValueError(f"height shift {shift_mm:+g} mm with descent: the sequence descends "
+                             f"{1000 * depth:.1f} mm in {contact} steps before its first contact, too little")
+        at = np.arange(steps) * contact / steps  # the descent's new steps, in its old steps
+        stretched = np.stack([np.interp(at, np.arange(contact + 1), s[:contact + 1, c]) for c in range(s.shape[1])], 1)
+        stretched[:, 1::3] *= contact / steps
+        s = np.concatenate([stretched, s[contact:]])
+        profile = shift_mm / 1000.0 * np.minimum(1.0, np.arange(len(s)) / steps)
     out = s.copy()
     for first in (0, 3 * n_joints):  # follower, leader
         angles = [first + 3 * j for j in range(n_joints)]
         tip = forward(s[:, angles])
-        tip[:, 2] += shift_mm / 1000.0
+        tip[:, 2] += profile
         try:
             out[:, angles] = inverse(tip)
         except ValueError as e:
             raise ValueError(f"height shift {shift_mm:+g} mm: {str(e)[:200]}") from None
+        if descent:
+            out[:, [a + 1 for a in angles]] += np.gradient(out[:, angles] - s[:, angles], dt_s, axis=0)
     return out
 
 

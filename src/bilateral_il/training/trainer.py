@@ -56,6 +56,10 @@ class TrainConfig:
     """Deviation (option): also train on every training sequence with both tips moved up by each of these
     heights (e.g. -12, 12; see `height_shifted`), so that a layer learns where the paper is from the contact
     torques rather than from the three trained heights; () (the paper): none."""
+    height_shift_descent: bool = False
+    """With height_shifts_mm: each shifted sequence keeps the demonstrations' hover start and descent speed, its
+    descent stretched to the new depth (see `height_shifted`), as an episode at an untrained height starts; off:
+    the whole sequence is shifted, hover pose included."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
