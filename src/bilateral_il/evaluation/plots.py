@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +13,11 @@ import numpy as np  # noqa: E402
 
 from ..io import atomic_path  # noqa: E402
 from ..tasks import INK_FORCE_N  # noqa: E402
+
+
+def _wrapped(title: str) -> str:
+    """A title that fits its figure: a recipe's method key runs to 150 characters."""
+    return textwrap.fill(title, 80)
 
 
 def ink_figure(path: Path, ink_uv: np.ndarray, normal_force_n: np.ndarray, strokes: list[np.ndarray], title: str) -> None:
@@ -25,7 +31,7 @@ def ink_figure(path: Path, ink_uv: np.ndarray, normal_force_n: np.ndarray, strok
     ax.set_aspect("equal")
     ax.set_xlabel("u [mm]")
     ax.set_ylabel("v [mm]")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(_wrapped(title), fontsize=10)
     ax.plot([], [], color="tab:red", lw=6, alpha=0.25, label="target")
     ax.plot([], [], color="k", lw=1.2, label="follower ink")
     ax.legend(loc="upper right", fontsize=8)
@@ -64,7 +70,7 @@ def episode_figure(path: Path, episode, ink_uv: np.ndarray | None, strokes: list
         ax.plot(np.where(down, 1000 * ink_uv[:, 0], np.nan), np.where(down, 1000 * ink_uv[:, 1], np.nan), "k", lw=1)
         ax.set_aspect("equal")
         ax.set_title("follower ink [mm]", fontsize=9)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(_wrapped(title), fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -78,7 +84,7 @@ def pe_figure(path: Path, curves: dict[str, tuple[np.ndarray, np.ndarray]], titl
         ax.plot(t, s, lw=1)
         ax.set_ylabel(f"PE {name}", fontsize=8)
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(_wrapped(title), fontsize=9)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
