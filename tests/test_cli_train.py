@@ -71,8 +71,8 @@ def test_per_layer_options_reach_only_their_layer(data, tmp_path, capsys):
     run = tmp_path / "p1"
     assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
                  "--lower-angle-weight", "10", "--upper-input-noise", "0.2", "--upper-batch-size", "8",
-                 "--lower-input-noise", "0.05", "--upper-height-shifts-mm=-12,12", "--upper-height-shift-descent", "--out", str(run),
-                 "--quiet"]) == 0
+                 "--lower-input-noise", "0.05", "--upper-height-shifts-mm=-12,12", "--upper-height-shift-descent",
+                 "--out", str(run), "--quiet"]) == 0
     capsys.readouterr()
     upper, lower = (json.loads((run / layer / "config.json").read_text())["train"] for layer in ("upper", "lower"))
     assert (upper["angle_weight"], upper["input_noise"], upper["batch_size"]) == (1.0, 0.2, 8)
