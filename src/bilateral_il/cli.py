@@ -686,9 +686,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "angles by the arm's kinematics, velocities and torques as recorded, so that it finds the "
                          "paper by touch rather than by the trained heights (default none)")
     tr.add_argument("--upper-height-shift-descent", action="store_true", default=None,
-                    help="with --upper-height-shifts-mm: keep each shifted sequence's hover start and descent speed "
-                         "(its descent stretched to the new depth, the shift growing along it), as an episode at an "
-                         "untrained height starts (default: the whole sequence shifted, hover pose included)")
+                    help="with --upper-height-shifts-mm: each shifted sequence starts from the hover pose, its "
+                         "approach stretched to the new depth at about the demonstrations' speed, the shift growing "
+                         "along it, as an episode at an untrained height starts (default: the whole sequence "
+                         "shifted, hover pose included)")
     tr.add_argument("--upper-ensemble", type=int, default=None, metavar="K",
                     help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
                          "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "

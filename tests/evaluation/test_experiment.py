@@ -109,6 +109,8 @@ def test_recipes_combine():
     assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
     descent = recipe("upper-shift+upper-shift-descent")
     assert descent.train == {"upper_height_shifts_mm": [-12.0, 12.0], "upper_height_shift_descent": True}
+    with pytest.raises(ExperimentError, match="add upper-shift"):
+        recipe("upper-shift-descent")
     for clash in ("upper-ens4+upper-select", "dagger+upper-ens4"):
         with pytest.raises(ExperimentError, match="does not combine"):
             recipe(clash)

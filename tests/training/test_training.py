@@ -197,7 +197,8 @@ def test_a_descent_height_shift_keeps_the_hover_start_and_the_descent_speed():
     from bilateral_il.sim.kinematics import forward, inverse
     from bilateral_il.training.data import height_shifted
 
-    # 50 steps of descent from 90 to 45 mm (0.9 mm a step), then 30 steps of writing along x on the paper
+    # 50 steps of descent from 90 to 45 mm (0.9 mm a step), then 30 steps of writing along x on the paper; the
+    # contact is found at step 49, the first within 1 mm of the paper (45.9 mm): 44.1 mm deep
     z = np.concatenate([np.linspace(0.090, 0.045, 51)[:-1], np.full(30, 0.045)])
     x = np.concatenate([np.full(50, 0.17), np.linspace(0.17, 0.20, 30)])
     path = np.stack([x, np.zeros(80), z], axis=1)
@@ -206,14 +207,20 @@ def test_a_descent_height_shift_keeps_the_hover_start_and_the_descent_speed():
     s[:, 1:9:3] = s[:, 10:18:3] = np.gradient(s[:, 0:9:3], 0.02, axis=0)  # the velocities the angles imply
     s[50:, 2::3] = -0.1  # contact torques
     down = height_shifted(s, -10.0, 3, descent=True)
-    assert len(down) == 80 + round(50 * 55 / 45) - 50  # the 55 mm descent at the same speed: 61 steps
+    steps = round(49 * 54.1 / 44.1)  # the approach stretched to 54.1 mm at the same speed: 60 steps
+    assert len(down) == steps + 80 - 49
     tip = forward(down[:, 0:9:3])
     assert np.allclose(tip[0], path[0], atol=1e-9)  # the hover start kept
-    assert np.allclose(np.diff(tip[:61, 2]), -0.055 / 61, atol=2e-5)  # one speed all the way down
-    assert np.allclose(tip[61:], path[50:] - [0, 0, 0.010], atol=1e-9)  # then the writing, 10 mm lower
+    assert np.allclose(np.diff(tip[:steps, 2]), -0.0541 / steps, atol=2e-5)  # one speed all the way down
+    assert np.allclose(tip[steps:], path[49:] - [0, 0, 0.010], atol=1e-9)  # then the writing, 10 mm lower
     assert np.array_equal(down[61:, 2::3], s[50:, 2::3])  # torques as recorded
     implied = np.gradient(down[:, 0:9:3], 0.02, axis=0)  # velocities: stretched, plus the shift's own rate
-    smooth = np.r_[2:58, 64:78]  # away from the ends and the corner at contact, where differences smear
+    smooth = np.r_[2:57, 63:88]  # away from the ends and the corner at contact, where differences smear
     assert np.abs(down[smooth, 1:9:3] - implied[smooth]).max() < 0.01 * np.abs(implied).max()
+    up = height_shifted(s, 12.0, 3, descent=True)  # upwards: a shorter approach, the same speed
+    assert len(up) == round(49 * 32.1 / 44.1) + 80 - 49
+    assert np.allclose(forward(up[-30:, 0:9:3]), path[-30:] + [0, 0, 0.012], atol=1e-9)
     with pytest.raises(ValueError, match="descends 0.0 mm"):
         height_shifted(np.tile(s[50], (10, 1)), -10.0, 3, descent=True)
+    with pytest.raises(ValueError, match="to leave 2 mm"):
+        height_shifted(s, 43.0, 3, descent=True)

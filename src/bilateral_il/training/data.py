@@ -35,10 +35,12 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
     that each tip is that much higher at every step (the simulated arm's closed-form kinematics); velocities and
     torques kept as they were, since the contact torques, not the height, say when the pen touches.
 
-    With descent, the sequence keeps the demonstrations' hover start and descent speed, as an episode recorded at
-    that height would: the descent up to the follower's first contact (its tip first within 1 mm of its lowest
-    point) is stretched in time to the new depth, the shift grows along it from 0 to shift_mm, and the
-    velocities follow (scaled by the stretch, plus the rate of the added angles)."""
+    With descent, the sequence starts from the demonstrations' hover pose, as an episode recorded at that height
+    would: everything before the follower's first contact (its tip first within 1 mm of its lowest point: the
+    hold at hover and the descent) is stretched in time by the ratio of the depths, so the descent keeps about
+    its speed; the shift grows along that part from 0 to shift_mm (from the first step, so the hold at hover
+    drifts a little), and the velocities are scaled by the stretch and gain the rate of the added angles
+    everywhere (small once the shift is constant: the added angles then change only with the pose)."""
     if n_joints != 3:
         raise ValueError(f"height shifts need the 3-joint arm's kinematics, the data has {n_joints} joints")
     follower = [3 * j for j in range(n_joints)]
@@ -48,9 +50,10 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
         contact = int(np.argmax(z <= z.min() + 1e-3))
         depth = z[0] - z[contact]
         steps = int(round(contact * (depth - shift_mm / 1000.0) / depth)) if depth > 0 else 0
-        if contact < 1 or steps < 1:
+        if contact < 1 or steps < 1 or depth - shift_mm / 1000.0 < 2e-3:
             raise ValueError(f"height shift {shift_mm:+g} mm with descent: the sequence descends "
-                             f"{1000 * depth:.1f} mm in {contact} steps before its first contact, too little")
+                             f"{1000 * depth:.1f} mm in {contact} steps before its first contact, too little "
+                             "to leave 2 mm of descent")
         at = np.arange(steps) * contact / steps  # the descent's new steps, in its old steps
         stretched = np.stack([np.interp(at, np.arange(contact + 1), s[:contact + 1, c]) for c in range(s.shape[1])], 1)
         stretched[:, 1::3] *= contact / steps

@@ -57,9 +57,9 @@ class TrainConfig:
     heights (e.g. -12, 12; see `height_shifted`), so that a layer learns where the paper is from the contact
     torques rather than from the three trained heights; () (the paper): none."""
     height_shift_descent: bool = False
-    """With height_shifts_mm: each shifted sequence keeps the demonstrations' hover start and descent speed, its
-    descent stretched to the new depth (see `height_shifted`), as an episode at an untrained height starts; off:
-    the whole sequence is shifted, hover pose included."""
+    """With height_shifts_mm: each shifted sequence starts from the demonstrations' hover pose, its approach (all
+    before the first contact) stretched to the new depth at about their speed (see `height_shifted`), as an
+    episode at an untrained height starts; off: the whole sequence is shifted, hover pose included."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
@@ -77,6 +77,9 @@ class TrainConfig:
             raise ValueError(f"time warps must be > 0, got {self.time_warps}")
         object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
         object.__setattr__(self, "height_shifts_mm", tuple(float(h) for h in self.height_shifts_mm))
+        if self.height_shift_descent and not self.height_shifts_mm:
+            raise ValueError("height_shift_descent (--upper-height-shift-descent) needs height shifts "
+                             "(--upper-height-shifts-mm)")
         if self.chunk is not None and self.chunk < 1:
             raise ValueError(f"chunk must be >= 1 or None, got {self.chunk}")
 
