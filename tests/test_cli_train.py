@@ -119,7 +119,8 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "prop1", "--layer", "lower", "--upper-ensemble", "2"], ["--upper-ensemble", "--layer upper"]),
     (["--model", "prop1", "--upper-time-warps", "0.8,0"], ["--upper-time-warps", "> 0"]),
     (["--model", "prop1", "--upper-height-shifts-mm", "12,up"], ["--upper-height-shifts-mm", "heights in mm"]),
-    (["--model", "prop1", "--upper-height-shift-descent"], ["--upper-height-shift-descent", "--upper-height-shifts-mm"]),
+    (["--model", "prop1", "--upper-height-shift-descent"],
+     ["--upper-height-shift-descent", "--upper-height-shifts-mm"]),
 ])
 def test_bad_train_input(data, tmp_path, args, words):
     r = bil("train", "--data", str(data), *args, "--out", str(tmp_path / "x"))

@@ -276,7 +276,8 @@ def recipe(name: str) -> Recipe:
         raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4) does not combine with "
                               "upper-select or dagger, which choose or refine one upper layer")
     if out.train.get("upper_height_shift_descent") and not out.train.get("upper_height_shifts_mm"):
-        raise ExperimentError(f"--recipes {name!r}: upper-shift-descent changes how upper-shift shifts; add upper-shift")
+        raise ExperimentError(f"--recipes {name!r}: upper-shift-descent changes how upper-shift shifts; "
+                              "add upper-shift")
     return out
 
 
