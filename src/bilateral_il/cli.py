@@ -267,7 +267,8 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight", "upper_hidden",
                  "io_to_io",
-                 "upper_grid_phases", "goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
+                 "upper_grid_phases", "goal_noise", "lower_goal_dip_mm", "lower_input_noise", "upper_input_noise",
+                 "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
                  "upper_height_shifts_mm", "upper_height_shift_descent", "upper_ensemble", *TRAIN_SIZE_FLAGS)
 
 
@@ -313,6 +314,8 @@ def cmd_train(args) -> int:
     for name in ("goal_noise", "lower_input_noise", "upper_input_noise", "upper_velocity_noise", "upper_torque_noise"):
         if (pick(name) or 0.0) < 0:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
+    if (pick("lower_goal_dip_mm") or 0.0) < 0:
+        raise UsageError(f"--lower-goal-dip-mm {pick('lower_goal_dip_mm')}: a depth must be >= 0 mm")
     ensemble = pick("upper_ensemble", 1)
     if not isinstance(ensemble, int) or ensemble < 1:
         raise UsageError(f"--upper-ensemble {ensemble!r}: the number of upper layers must be an integer >= 1")
@@ -665,6 +668,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="deviation from the paper (option): train a hierarchy's lower layer on its goals plus "
                          "Gaussian noise of this standard deviation (normalised units), one draw per refresh period, "
                          "so that it tolerates an upper layer's errors (default 0: the true goals)")
+    tr.add_argument("--lower-goal-dip-mm", type=float, default=None, metavar="MM",
+                    help="deviation from the paper (option, writing): train a hierarchy's lower layer with the goals "
+                         "whose pen touches the paper moved down by a dip drawn per sequence, uniform up to MM, "
+                         "targets unchanged, so that it presses rather than slides where an upper layer puts its "
+                         "goals under the paper (default 0: the true goals)")
     tr.add_argument("--lower-input-noise", type=float, default=None, metavar="STD",
                     help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
                          "units) on a hierarchy's lower-layer state inputs in training (not its goals), targets "
@@ -856,7 +864,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
-                         "start from the hover pose), long-rest, upper-e200, upper-e75 (75 %% of the preset's upper "
+                         "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
+                         "goal-dip (the lower layer on goals moved up to 10 mm under the paper), long-rest, "
+                         "upper-e200, upper-e75 (75 %% of the preset's upper "
                          "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "

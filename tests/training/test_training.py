@@ -224,3 +224,28 @@ def test_a_descent_height_shift_keeps_the_hover_start_and_the_descent_speed():
         height_shifted(np.tile(s[50], (10, 1)), -10.0, 3, descent=True)
     with pytest.raises(ValueError, match="to leave 2 mm"):
         height_shifted(s, 43.0, 3, descent=True)
+
+
+def test_contact_lowered_goals_go_under_the_paper_only_where_the_pen_touches():
+    from bilateral_il.sim.kinematics import forward, inverse
+    from bilateral_il.training.data import contact_lowered
+
+    # 20 steps of descent from 90 to 45.5 mm, then 20 on the paper at 45 mm: the last step of the descent is
+    # within 1 mm of the paper, so it counts as touching
+    z = np.concatenate([np.linspace(0.090, 0.0455, 20), np.full(20, 0.045)])
+    path = np.stack([np.linspace(0.17, 0.20, 40), np.zeros(40), z], axis=1)
+    s = np.zeros((40, 18))
+    s[:, 0:9:3] = s[:, 9:18:3] = inverse(path)
+    s[:, 1::3], s[:, 2::3] = 0.3, -0.1
+    low = contact_lowered(s, 6.0, 3)
+    dz = forward(low[:, 0:9:3])[:, 2] - z
+    assert np.allclose(dz[19:], -0.006, atol=1e-12) and np.array_equal(low[:19], s[:19])
+    assert np.allclose(forward(low[:, 0:9:3])[:, :2], path[:, :2], atol=1e-12)  # straight down
+    assert np.array_equal(low[:, 9:], s[:, 9:]) and np.array_equal(low[:, 1:9:3], s[:, 1:9:3])  # leader, ω kept
+    # as goal sources: the inputs and targets stay the sequence's, the goals are read from the lowered copy
+    scheme, goal = make_scheme("f2fl", 3), GOALS["prop1"]
+    plain = model_tensors([s.astype(np.float32)], scheme, 3, goal=goal)
+    dipped = model_tensors([s.astype(np.float32)], scheme, 3, goal=goal, goal_sources=[low.astype(np.float32)])
+    assert torch.equal(plain["inputs"], dipped["inputs"]) and torch.equal(plain["targets"], dipped["targets"])
+    assert torch.allclose(dipped["goals"][0], torch.as_tensor(goal_sequence(low, goal, 3), dtype=torch.float32))
+    assert not torch.equal(plain["goals"], dipped["goals"])

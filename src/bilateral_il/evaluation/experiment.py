@@ -223,6 +223,7 @@ RECIPES = {
     "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
     "lower-noise": Recipe(train={"lower_input_noise": 0.2}),
+    "goal-dip": Recipe(train={"lower_goal_dip_mm": 10.0}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
@@ -231,6 +232,8 @@ RECIPES = {
     "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
     # after upper-shift in a combination: the shifted sequences start from the hover pose, as a held-out height does
     "upper-shift-descent": Recipe(train={"upper_height_shift_descent": True}),
+    # instead of upper-shift: shifts 6 mm apart, so that no height lies 12 mm from the next one trained
+    "upper-shift-fine": Recipe(train={"upper_height_shifts_mm": [-12.0, -6.0, 6.0, 12.0]}),
     "long-rest": Recipe(rest_s=2.5),
     "upper-e200": Recipe(train={"upper_epochs": 200}),
     "upper-select": Recipe(upper_candidates=4),

@@ -73,11 +73,30 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
     return out
 
 
+def contact_lowered(s: np.ndarray, dip_mm: float, n_joints: int) -> np.ndarray:
+    """The sequence (SI) with the follower's tip dip_mm lower wherever it touches (within 1 mm of its lowest point):
+    as goals, where an upper layer that expects the paper lower than it is puts them. The leader, velocities and
+    torques are kept."""
+    if n_joints != 3:
+        raise ValueError(f"lowered contacts need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    angles = [3 * j for j in range(n_joints)]
+    tip = forward(s[:, angles])
+    contact = tip[:, 2] <= tip[:, 2].min() + 1e-3
+    tip[contact, 2] -= dip_mm / 1000.0
+    out = s.copy()
+    out[np.ix_(contact, angles)] = inverse(tip[contact])
+    return out
+
+
 def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, grid: int = 1,
-                  goal: GoalSpec | None = None, grid_phases: bool = False) -> dict[str, torch.Tensor]:
+                  goal: GoalSpec | None = None, grid_phases: bool = False,
+                  goal_sources: list[np.ndarray] | None = None) -> dict[str, torch.Tensor]:
     """Pad to the longest sequence; `valid` marks (step, output) pairs whose target exists. A coarse layer reads
-    every grid-th step from step 0, or, with grid_phases, from each of steps 0 … grid−1 (one sequence each)."""
-    seqs = [s[k::grid] for s in sequences for k in (range(grid) if grid_phases else [0])]
+    every grid-th step from step 0, or, with grid_phases, from each of steps 0 … grid−1 (one sequence each). Goals
+    are read from `goal_sources` (sequences of the same shapes) where given, else from the sequences."""
+    phases = range(grid) if grid_phases else [0]
+    seqs = [s[k::grid] for s in sequences for k in phases]
+    sources = seqs if goal_sources is None else [s[k::grid] for s in goal_sources for k in phases]
     T = max(len(s) for s in seqs)
     S = len(seqs)
     inputs = np.zeros((S, T, scheme.d_in), np.float32)
@@ -91,7 +110,7 @@ def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, gr
             targets[i, :n - h, j] = s[h:, c]
             valid[i, :n - h, j] = True
         if goal is not None:
-            goals[i, :n] = goal_sequence(s, goal, n_joints)
+            goals[i, :n] = goal_sequence(sources[i], goal, n_joints)
     out = {"inputs": torch.from_numpy(inputs), "targets": torch.from_numpy(targets), "valid": torch.from_numpy(valid)}
     if goals is not None:
         out["goals"] = torch.from_numpy(goals)

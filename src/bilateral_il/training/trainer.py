@@ -39,6 +39,11 @@ class TrainConfig:
     goal_noise: float = 0.0
     """Deviation (option): a lower layer trains on goals plus Gaussian noise of this standard deviation (normalised
     units), one draw per goal and refresh period, as an upper layer's errors are; 0 (the paper): the true goals."""
+    goal_dip_mm: float = 0.0
+    """Deviation (option, writing): a lower layer trains with the goals whose follower touches the paper moved
+    down by a dip drawn per sequence, uniform up to this many mm (see `contact_lowered`), its targets unchanged:
+    in closed loop an upper layer unsure of the paper's height puts its goals under it as the pen lands, and a
+    lower layer that follows them there presses the pen sideways; 0 (the paper): the true goals."""
     input_noise: float = 0.0
     """Deviation (option): Gaussian noise of this standard deviation (normalised units) on every measured input
     during training, targets unchanged, so that the model learns to recover from states off the demonstrations;
@@ -70,6 +75,8 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
             raise ValueError(f"epochs {self.epochs}, batch_size {self.batch_size} and checkpoint_every "
                              f"{self.checkpoint_every} must be >= 1")
+        if self.goal_dip_mm < 0:
+            raise ValueError(f"the goal dip must be >= 0 mm, got {self.goal_dip_mm}")
         if min(self.goal_noise, self.input_noise, self.velocity_input_noise or 0.0, self.torque_input_noise or 0.0) < 0:
             raise ValueError(f"noise standard deviations must be >= 0, got goal {self.goal_noise}, input "
                              f"{self.input_noise}, velocity {self.velocity_input_noise}, torque {self.torque_input_noise}")

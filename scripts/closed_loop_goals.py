@@ -1,0 +1,115 @@
+"""Where a Proposed I policy put its goals in closed loop: each writing trial of a `bil eval` folder replayed through
+its policy on the follower states it recorded (the policy is deterministic, so this gives back the goals it set),
+and the goal's tip height against the paper while the pen was down, in mm: the median, and the lowest over the
+first stroke. A goal under the paper makes the pen slide along it as the arm presses (a stroke that starts with a
+hook, too long); one above it presses too lightly.
+
+    python scripts/closed_loop_goals.py EVAL_DIR [--plot OUT.png --trials 20-trial04,45-trial02]
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from bilateral_il.runtime.policy import Policy
+from bilateral_il.sim import forward
+
+TICKS_PER_STEP = 20
+PEN_DOWN_N = 0.05
+HORIZON = 20  # model steps ahead of the goal of Proposed I
+
+
+def column(table, name: str) -> np.ndarray:
+    values = table.column(name).combine_chunks()
+    values = values.flatten() if hasattr(values, "flatten") else values
+    return np.asarray(values.to_numpy(), float).reshape(table.num_rows, -1)
+
+
+def replay(policy: Policy, follower: np.ndarray) -> np.ndarray:
+    """The goal's tip (steps, 3) [m] at each model step: the step-t state is the one recorded after step t-1."""
+    channels, _ = policy.goal.channels_and_offsets(policy.n)
+    full = np.zeros(6 * policy.n)
+    policy.reset()
+    tips = []
+    for t in range(len(follower) // TICKS_PER_STEP):
+        policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
+        full[channels] = policy._goal
+        tips.append(forward(policy.lower.norm.denormalise(full)[0:3 * policy.n:3]))
+    return np.array(tips)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("eval_dir", type=Path, help="a `bil eval` output folder (eval_info.json, episodes/)")
+    ap.add_argument("--plot", type=Path, help="a PNG of tip and goal against time for the trials of --trials")
+    ap.add_argument("--trials", default="", help="trial names for --plot, e.g. 20-trial04,45-trial02")
+    args = ap.parse_args()
+    info_path = args.eval_dir / "eval_info.json"
+    if not info_path.exists():
+        raise SystemExit(f"{args.eval_dir}: not a bil eval folder (no eval_info.json)")
+    info = json.loads(info_path.read_text())
+    success = {(e["condition"].get("paper_height_mm"), tuple(e["seed"]), e["checkpoint"]): e["success"]
+               for e in info["per_episode"]}
+    policies: dict = {}
+    rows, plotted = [], {}
+    for path in sorted((args.eval_dir / "episodes").glob("*.parquet")):
+        table = pq.read_table(path)
+        meta = json.loads(table.schema.metadata[b"meta"])
+        height = meta["condition"].get("paper_height_mm")
+        if height is None:
+            raise SystemExit(f"{path}: not a writing trial (no paper_height_mm in its condition)")
+        ckpt = meta["checkpoint"]
+        if ckpt not in policies:
+            policies[ckpt] = Policy(Path(info["run"]), ckpt, upper_checkpoint=info["upper_checkpoint"],
+                                    upper_measure_every=info["upper_measure_every"])
+        if policies[ckpt].goal is None or policies[ckpt].upper_period != 20 or not policies[ckpt].uppers:
+            raise SystemExit(f"{info['run']}: a Proposed I run is needed (its goals are follower states)")
+        goal = replay(policies[ckpt], column(table, "observation.state"))
+        # the goal set at step t is F̂(t + 20): compare it with the paper where the pen is down 20 steps later
+        down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][HORIZON:len(goal)] > PEN_DOWN_N
+        offset_mm = 1000 * goal[:len(down), 2] - height
+        ok = success[(height, tuple(meta["seed"]), ckpt)]
+        if down.any():
+            start = int(np.argmax(down))
+            end = start + int(np.argmin(down[start:])) if not down[start:].all() else len(down)  # the first lift
+            rows.append((height, ok, float(np.median(offset_mm[down])), float(offset_mm[start:end].min())))
+        else:
+            rows.append((height, ok, np.nan, np.nan))
+        name = path.stem.split("-epoch")[0]
+        print(f"{name}: {'pass' if ok else 'fail'}, goal above the paper while the pen is down: median "
+              f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm")
+        if name in args.trials.split(","):
+            plotted[name] = (column(table, "tip_pos_m"), goal)
+    for height in sorted({r[0] for r in rows}, reverse=True):
+        for ok in (True, False):
+            sel = [r for r in rows if r[0] == height and r[1] == ok]
+            if sel:
+                print(f"{height:g} mm, {len(sel)} {'passing' if ok else 'failing'}: median goal above the paper "
+                      f"{np.median([r[2] for r in sel]):+.1f} mm, lowest in the first stroke "
+                      f"{np.median([r[3] for r in sel]):+.1f} mm (medians over trials)")
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+        for name, (tip, goal) in plotted.items():
+            for i, ax in enumerate(axes):
+                line, = ax.plot(np.arange(len(tip)) / 1000, 1000 * tip[:, i], label=f"{name} tip")
+                # F̂(t+20) is where the follower should be 0.4 s later: drawn there
+                ax.step(np.arange(len(goal)) * 0.02 + 0.4, 1000 * goal[:, i], "--", where="post",
+                        color=line.get_color(), label=f"{name} goal")
+        for ax, label in zip(axes, ("x [mm]", "y [mm]", "z [mm]")):
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=80)
+        print(f"wrote {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
