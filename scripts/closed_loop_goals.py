@@ -28,17 +28,20 @@ def column(table, name: str) -> np.ndarray:
     return np.asarray(values.to_numpy(), float).reshape(table.num_rows, -1)
 
 
-def replay(policy: Policy, follower: np.ndarray) -> np.ndarray:
-    """The goal's tip (steps, 3) [m] at each model step: the step-t state is the one recorded after step t-1."""
+def replay(policy: Policy, follower: np.ndarray, leader: np.ndarray) -> tuple[np.ndarray, float]:
+    """The goal's tip (steps, 3) [m] at each model step (the step-t state is the one recorded after step t-1), and
+    the largest difference between the commands given again and those recorded (the last tick of each step holds
+    the step's command; float32 storage leaves about 1e-3)."""
     channels, _ = policy.goal.channels_and_offsets(policy.n)
     full = np.zeros(6 * policy.n)
     policy.reset()
-    tips = []
+    tips, mismatch = [], 0.0
     for t in range(len(follower) // TICKS_PER_STEP):
-        policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
+        command = policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
+        mismatch = max(mismatch, float(np.abs(command - leader[TICKS_PER_STEP * t + TICKS_PER_STEP - 1]).max()))
         full[channels] = policy._goal
         tips.append(forward(policy.lower.norm.denormalise(full)[0:3 * policy.n:3]))
-    return np.array(tips)
+    return np.array(tips), mismatch
 
 
 def main() -> None:
@@ -67,7 +70,7 @@ def main() -> None:
                                     upper_measure_every=info["upper_measure_every"])
         if policies[ckpt].goal is None or policies[ckpt].upper_period != 20 or not policies[ckpt].uppers:
             raise SystemExit(f"{info['run']}: a Proposed I run is needed (its goals are follower states)")
-        goal = replay(policies[ckpt], column(table, "observation.state"))
+        goal, mismatch = replay(policies[ckpt], column(table, "observation.state"), column(table, "action"))
         # the goal set at step t is F̂(t + 20): compare it with the paper where the pen is down 20 steps later
         down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][HORIZON:len(goal)] > PEN_DOWN_N
         offset_mm = 1000 * goal[:len(down), 2] - height
@@ -80,7 +83,8 @@ def main() -> None:
             rows.append((height, ok, np.nan, np.nan))
         name = path.stem.split("-epoch")[0]
         print(f"{name}: {'pass' if ok else 'fail'}, goal above the paper while the pen is down: median "
-              f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm")
+              f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm (commands given again "
+              f"within {mismatch:.1e} of those recorded)")
         if name in args.trials.split(","):
             plotted[name] = (column(table, "tip_pos_m"), goal)
     for height in sorted({r[0] for r in rows}, reverse=True):

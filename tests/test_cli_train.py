@@ -95,6 +95,23 @@ def test_upper_goal_error_script(data, tmp_path):
     assert [line.split(" mm:")[0] for line in lines] == ["50", "40"] and all("height RMS" in line for line in lines)
 
 
+def test_closed_loop_goals_script_replays_a_trial(data, tmp_path, capsys):
+    run, ev = tmp_path / "p1", tmp_path / "eval"
+    assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
+                 "--out", str(run), "--quiet"]) == 0
+    assert main(["eval", str(run), "--heights", "45", "--trials", "1", "--out", str(ev), "--quiet"]) == 0
+    capsys.readouterr()
+    script = Path(__file__).parents[1] / "scripts" / "closed_loop_goals.py"
+    r = subprocess.run([sys.executable, str(script), str(ev), "--plot", str(tmp_path / "g.png"), "--trials", "45-trial00"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    trial = next(line for line in r.stdout.split("\n") if line.startswith("45-trial00: "))
+    assert float(trial.split("within ")[1].split(" ")[0]) < 1e-2  # the replay gives back the recorded commands
+    assert (tmp_path / "g.png").exists()
+    r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode != 0 and "no eval_info.json" in r.stderr
+
+
 def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     run = tmp_path / "r"
     args = ["train", "--data", str(data), "--model", "lstm", "--epochs", "2", "--hidden", "8", "--out", str(run), "--quiet"]
