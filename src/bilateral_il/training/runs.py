@@ -72,7 +72,8 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
                                for h in cfg.height_shifts_mm for s in train_seqs]
     train_seqs = train_seqs + [time_warped(s, r) for r in cfg.time_warps for s in train_seqs]
     tensors = lambda seqs, sources=None: model_tensors(  # noqa: E731
-        norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal, cfg.grid_phases, sources and norm(sources))
+        norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal, cfg.grid_phases,
+        None if sources is None else norm(sources))
     sources = None
     if cfg.goal_dip_mm > 0:  # one dip per sequence, uniform in [0, goal_dip_mm]
         rng = np.random.default_rng(cfg.seed)
