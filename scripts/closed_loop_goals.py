@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from bilateral_il.data.preprocess import MODEL_PERIOD_S
+from bilateral_il.runtime.autonomous import TICKS_PER_STEP
 from bilateral_il.runtime.policy import Policy
 from bilateral_il.sim import forward
 
-TICKS_PER_STEP = 20
 PEN_DOWN_N = 0.05
-HORIZON = 20  # model steps ahead of the goal of Proposed I
 
 
 def column(table, name: str) -> np.ndarray:
@@ -66,13 +66,15 @@ def main() -> None:
             raise SystemExit(f"{path}: not a writing trial (no paper_height_mm in its condition)")
         ckpt = meta["checkpoint"]
         if ckpt not in policies:
-            policies[ckpt] = Policy(Path(info["run"]), ckpt, upper_checkpoint=info["upper_checkpoint"],
-                                    upper_measure_every=info["upper_measure_every"])
-        if policies[ckpt].goal is None or policies[ckpt].upper_period != 20 or not policies[ckpt].uppers:
-            raise SystemExit(f"{info['run']}: a Proposed I run is needed (its goals are follower states)")
+            policy = Policy(Path(info["run"]), ckpt, upper_checkpoint=info["upper_checkpoint"],
+                            upper_measure_every=info["upper_measure_every"])
+            if policy.goal is None or policy.goal.kind != "state" or not policy.uppers:
+                raise SystemExit(f"{info['run']}: a Proposed I run is needed (its goals are follower states)")
+            policies[ckpt] = policy
         goal, mismatch = replay(policies[ckpt], column(table, "observation.state"), column(table, "action"))
-        # the goal set at step t is F̂(t + 20): compare it with the paper where the pen is down 20 steps later
-        down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][HORIZON:len(goal)] > PEN_DOWN_N
+        # the goal set at step t is F̂(t + period): compare it with the paper where the pen is down then
+        ahead = policies[ckpt].goal.period
+        down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][ahead:len(goal)] > PEN_DOWN_N
         offset_mm = 1000 * goal[:len(down), 2] - height
         ok = success[(height, tuple(meta["seed"]), ckpt)]
         if down.any():
@@ -86,7 +88,7 @@ def main() -> None:
               f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm (commands given again "
               f"within {mismatch:.1e} of those recorded)")
         if name in args.trials.split(","):
-            plotted[name] = (column(table, "tip_pos_m"), goal)
+            plotted[name] = (column(table, "tip_pos_m"), goal, ahead)
     for height in sorted({r[0] for r in rows}, reverse=True):
         for ok in (True, False):
             sel = [r for r in rows if r[0] == height and r[1] == ok]
@@ -99,11 +101,11 @@ def main() -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
-        for name, (tip, goal) in plotted.items():
+        for name, (tip, goal, ahead) in plotted.items():
             for i, ax in enumerate(axes):
                 line, = ax.plot(np.arange(len(tip)) / 1000, 1000 * tip[:, i], label=f"{name} tip")
-                # F̂(t+20) is where the follower should be 0.4 s later: drawn there
-                ax.step(np.arange(len(goal)) * 0.02 + 0.4, 1000 * goal[:, i], "--", where="post",
+                # F̂(t + period) is where the follower should be a period later: drawn there
+                ax.step((np.arange(len(goal)) + ahead) * MODEL_PERIOD_S, 1000 * goal[:, i], "--", where="post",
                         color=line.get_color(), label=f"{name} goal")
         for ax, label in zip(axes, ("x [mm]", "y [mm]", "z [mm]")):
             ax.set_ylabel(label)

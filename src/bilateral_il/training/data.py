@@ -29,6 +29,11 @@ def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
     return out
 
 
+def _touching(z: np.ndarray) -> np.ndarray:
+    """Where a tip at heights z [m] touches: within 1 mm of its lowest point (the paper, in a writing sequence)."""
+    return z <= z.min() + 1e-3
+
+
 def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool = False,
                    dt_s: float = MODEL_PERIOD_S) -> np.ndarray:
     """The sequence (SI, one step per dt_s) as if the task stood shift_mm higher: both arms' joint angles moved so
@@ -47,7 +52,7 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
     profile = np.full(len(s), shift_mm / 1000.0)
     if descent:
         z = forward(s[:, follower])[:, 2]
-        contact = int(np.argmax(z <= z.min() + 1e-3))
+        contact = int(np.argmax(_touching(z)))
         depth = z[0] - z[contact]
         steps = int(round(contact * (depth - shift_mm / 1000.0) / depth)) if depth > 0 else 0
         if contact < 1 or steps < 1 or depth - shift_mm / 1000.0 < 2e-3:
@@ -81,7 +86,7 @@ def contact_lowered(s: np.ndarray, dip_mm: float, n_joints: int) -> np.ndarray:
         raise ValueError(f"lowered contacts need the 3-joint arm's kinematics, the data has {n_joints} joints")
     angles = [3 * j for j in range(n_joints)]
     tip = forward(s[:, angles])
-    contact = tip[:, 2] <= tip[:, 2].min() + 1e-3
+    contact = _touching(tip[:, 2])
     tip[contact, 2] -= dip_mm / 1000.0
     out = s.copy()
     out[np.ix_(contact, angles)] = inverse(tip[contact])
