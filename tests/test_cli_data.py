@@ -87,6 +87,8 @@ def test_import_tue_mat(tmp_path, capsys):
     (["collect", "--task", "wipe", "--tilts", "-3", "--out", "d"], ["--tilts", "-3"]),
     (["collect", "--heights", "45", "--rest-s", "0", "--out", "d"], ["--rest-s 0.0", "above 0 up to 10 s"]),
     (["collect", "--heights", "45", "--dart-force-n", "3", "--out", "d"], ["--dart-force-n 3.0", "0 to 1 N"]),
+    (["collect", "--heights", "45", "--first-descent-mm-s", "0.5", "--out", "d"],
+     ["--first-descent-mm-s 0.5", "2 to 100 mm/s"]),
     (["replay", "nowhere"], ["nowhere", "not a dataset"]),
 ])
 def test_bad_input(args, words, tmp_path):

@@ -138,6 +138,11 @@ def cmd_collect(args) -> int:
         raise UsageError(f"--dart-force-n {args.dart_force_n} N is out of range: valid is 0 to 1 N")
     if args.rest_s is not None and not (np.isfinite(args.rest_s) and 0 < args.rest_s <= 10.0):
         raise UsageError(f"--rest-s {args.rest_s} s is out of range: valid is above 0 up to 10 s")
+    first = args.first_descent_mm_s
+    if first is not None and not (np.isfinite(first) and 2.0 <= first <= 100.0):
+        raise UsageError(f"--first-descent-mm-s {first} mm/s is out of range: valid is 2 to 100 mm/s")
+    hand = ({} if args.rest_s is None else {"rest_s": args.rest_s}) | \
+        ({} if first is None else {"first_descend_speed_m_s": first / 1e3})
     if args.task == "write":
         if not args.heights:
             raise UsageError("--task write needs --heights MM,MM,... (valid: "
@@ -155,7 +160,7 @@ def cmd_collect(args) -> int:
     out = Path(args.out)
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
                                  args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
-                                 args.dart_force_n, args.rest_s)
+                                 args.dart_force_n, hand)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -565,6 +570,10 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--rest-s", type=float, default=None,
                      help="Deviation (option): how long the hand holds the pen still after the last lift [s] "
                           "(default 0.5), so that a model learns to stop when the task is done")
+    col.add_argument("--first-descent-mm-s", type=float, default=None,
+                     help="Deviation (option): the speed of the first descent, from the hover pose to the first "
+                          "touch [mm/s] (default: the other descents' 25 mm/s); a slower one lets a model that "
+                          "predicts 0.4 s ahead overshoot the unseen paper by less")
     col.add_argument("--direct-teaching", action="store_true",
                      help="the hand moves the follower itself (gravity compensation only, no leader): a trajectory "
                           "for --drive-lower-with (the paper's experiment 3)")
@@ -866,6 +875,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
                          "goal-dip (the lower layer on goals moved up to 10 mm under the paper), long-rest, "
+                         "slow-landing (the first descent at 12.5 mm/s, not 25), "
                          "upper-e200, upper-e75 (75 %% of the preset's upper "
                          "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "

@@ -99,6 +99,9 @@ def test_recipes_combine():
     assert not lower.run_time_only and not recipe("dagger").run_time_only
     rest = recipe("long-rest+lower-x4")
     assert rest.rest_s == 2.5 and rest.lower_data_scale == 4 and not rest.run_time_only and recipe("paper").rest_s is None
+    landing = recipe("long-rest+slow-landing")
+    assert landing.hand == {"rest_s": 2.5, "first_descend_speed_m_s": 0.0125} and recipe("paper").hand == {}
+    assert not recipe("slow-landing").run_time_only
     select = recipe("upper-select+upper-e200+lower-x4")
     assert select.upper_candidates == 4 and select.train == {"upper_epochs": 200} and select.lower_data_scale == 4
     assert not select.run_time_only and recipe("paper").upper_candidates == 1

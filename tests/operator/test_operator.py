@@ -108,9 +108,29 @@ def test_a_longer_rest_holds_the_pen_still_after_the_last_lift():
     from bilateral_il.operator.collect import record_episode
 
     task = Task("write", "L", paper_height_mm=45)
-    short, long = (record_episode(task, preset("sim"), np.random.default_rng(0), {}, rest_s=r) for r in (None, 2.5))
+    short, long = (record_episode(task, preset("sim"), np.random.default_rng(0), {}, hand=h) for h in (None, {"rest_s": 2.5}))
     assert short.meta["rest_s"] == 0.5 and long.meta["rest_s"] == 2.5
     assert long.duration_s - short.duration_s == pytest.approx(2.0, abs=0.002)
     tip = long.sim["tip_pos"][-2000:]  # the added rest: the pen held lifted (the hand's tremor aside)
     assert np.all(long.sim["normal_force"][-2000:] == 0) and tip[:, 2].min() > 0.045 + 0.005
     assert np.abs(tip - tip.mean(axis=0)).max() < 0.003
+
+
+def test_a_slower_first_descent_lands_at_its_speed_and_leaves_the_other_descents_alone():
+    from bilateral_il.operator.collect import record_episode
+    from bilateral_il.operator.plan import PHASES
+
+    task = Task("write", "L", 2, paper_height_mm=45)
+    runs = [record_episode(task, preset("sim"), np.random.default_rng(0), {}, hand=h)
+            for h in (None, {"first_descend_speed_m_s": 0.0125})]
+    speeds = []
+    for ep in runs:  # each descent's mean speed, from its first tick to contact
+        edges = np.flatnonzero(np.diff((ep.sim["phase"] == PHASES["descend"]).astype(int))) + 1
+        z = ep.sim["tip_pos"][:, 2]
+        speeds.append([(z[a] - z[b]) / ((b - a) * 1e-3) for a, b in zip(edges[::2], edges[1::2])])
+    (first, *rest), (slow_first, *slow_rest) = speeds
+    assert first == pytest.approx(0.025, rel=0.15) and slow_first == pytest.approx(first / 2, rel=0.05)
+    assert len(rest) == 1 and np.allclose(rest, slow_rest, rtol=0.05)
+    assert runs[1].meta["first_descend_speed_m_s"] == 0.0125
+    # the 45 mm it descends from the 90 mm hover, at half the speed: 1.8 s longer
+    assert runs[1].duration_s - runs[0].duration_s == pytest.approx(1.8, abs=0.2)

@@ -182,6 +182,8 @@ class Recipe:
     """Demonstrations per condition, times the preset's."""
     rest_s: float | None = None
     """Collect with the hand holding still this long after the last lift (`bil collect --rest-s`; None: 0.5 s)."""
+    first_descent_mm_s: float | None = None
+    """Collect with the first descent at this speed (`bil collect --first-descent-mm-s`; None: 25 mm/s)."""
     lower_data_scale: int = 1
     """A hierarchy's lower layer trains on this many times the demonstrations of its upper layer."""
     train: dict = field(default_factory=dict)
@@ -203,8 +205,14 @@ class Recipe:
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.rest_s, self.lower_data_scale, self.train,
-                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, None, 1, {}, 0, 1, 1.0)
+        return (self.dart_force_n, self.data_scale, self.hand, self.lower_data_scale, self.train,
+                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, {}, 1, {}, 0, 1, 1.0)
+
+    @property
+    def hand(self) -> dict:
+        """The operator's settings over its defaults (`collect(..., hand=)`)."""
+        return ({} if self.rest_s is None else {"rest_s": self.rest_s}) | \
+            ({} if self.first_descent_mm_s is None else {"first_descend_speed_m_s": self.first_descent_mm_s / 1e3})
 
 
 RECIPES = {
@@ -235,6 +243,8 @@ RECIPES = {
     # instead of upper-shift: shifts 6 mm apart, so that no height lies 12 mm from the next one trained
     "upper-shift-fine": Recipe(train={"upper_height_shifts_mm": [-12.0, -6.0, 6.0, 12.0]}),
     "long-rest": Recipe(rest_s=2.5),
+    # the first landing at half the speed: the upper layer's goal, 0.4 s ahead, then dips half as far into the paper
+    "slow-landing": Recipe(first_descent_mm_s=12.5),
     "upper-e200": Recipe(train={"upper_epochs": 200}),
     "upper-select": Recipe(upper_candidates=4),
     "upper-e75": Recipe(upper_epoch_scale=0.75),
@@ -269,6 +279,8 @@ def recipe(name: str) -> Recipe:
     for r in (RECIPES[p] for p in parts):
         out = Recipe(dart_force_n=max(out.dart_force_n, r.dart_force_n), data_scale=out.data_scale * r.data_scale,
                      rest_s=r.rest_s if r.rest_s is not None else out.rest_s,
+                     first_descent_mm_s=r.first_descent_mm_s if r.first_descent_mm_s is not None
+                     else out.first_descent_mm_s,
                      lower_data_scale=out.lower_data_scale * r.lower_data_scale, train=out.train | r.train,
                      interpolate=out.interpolate and r.interpolate,
                      upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
@@ -718,8 +730,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     datasets: dict[str, list] = {}
 
     def demonstrations(r: Recipe) -> tuple[Path, list | None]:
-        folder = "data" if (r.dart_force_n, r.data_scale, r.rest_s) == (0.0, 1, None) else \
-            f"data-dart{r.dart_force_n:g}-x{r.data_scale}" + ("" if r.rest_s is None else f"-rest{r.rest_s:g}")
+        folder = "data" if (r.dart_force_n, r.data_scale, r.hand) == (0.0, 1, {}) else \
+            f"data-dart{r.dart_force_n:g}-x{r.data_scale}" + ("" if r.rest_s is None else f"-rest{r.rest_s:g}") + \
+            ("" if r.first_descent_mm_s is None else f"-first{r.first_descent_mm_s:g}")
         if lower_from is not None:
             return out / folder, None
         if folder not in datasets:
@@ -728,7 +741,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
-                        dart_force_n=r.dart_force_n, rest_s=r.rest_s)
+                        dart_force_n=r.dart_force_n, hand=r.hand)
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 

@@ -36,16 +36,17 @@ def condition_of(task: Task) -> dict:
 
 def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info: dict,
                    sensor_noise_rad: float = 0.0, direct_teaching: bool = False, dart_force_n: float = 0.0,
-                   rest_s: float | None = None) -> Episode:
-    """rest_s: how long the hand holds still after the last lift (None: OperatorConfig's 0.5 s)."""
+                   hand: dict | None = None) -> Episode:
+    """hand: OperatorConfig fields over the task's defaults (`rest_s`, `first_descend_speed_m_s`)."""
     style = OperatorStyle.sample(rng, NOMINAL_PRESS_N[task.kind])
-    cfg = operator_config(task) if rest_s is None else operator_config(task, rest_s=rest_s)
+    cfg = operator_config(task, **(hand or {}))
     arrays, operator, strokes = demonstrate(task, gains, style, rng, sensor_noise_rad=sensor_noise_rad, cfg=cfg,
                                             mode="direct" if direct_teaching else "bilateral", dart_force_n=dart_force_n)
     meta = {"task_kind": task.kind, "text": task.text if task.kind == "write" else None,
             "repetitions": task.repetitions, "condition": condition_of(task), "seed": seed_info,
             "gains": asdict(gains), "controller_period_s": gains.control_period_s, "style": asdict(style),
             "sensor_noise_rad": sensor_noise_rad, "dart_force_n": dart_force_n, "rest_s": cfg.rest_s,
+            "first_descend_speed_m_s": cfg.first_descend_speed_m_s or cfg.descend_speed_m_s,
             "felt_surface_w_m": operator.surface_w,
             "strokes_m": [np.round(s, 6).tolist() for s in strokes], "software": f"bilateral-il {__version__}",
             "source": "simulator", "robot_type": "touch_3dof_sim",
@@ -55,7 +56,7 @@ def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info
 
 def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Gains, out: Path, force: bool = False,
             sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False,
-            dart_force_n: float = 0.0, rest_s: float | None = None):
+            dart_force_n: float = 0.0, hand: dict | None = None):
     """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out."""
     for task in tasks:
         check_reachable(task)
@@ -66,7 +67,7 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
     for i, (task, _) in enumerate(bar):
         rng = np.random.default_rng(children[i])
         ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad, direct_teaching,
-                            dart_force_n, rest_s)
+                            dart_force_n, hand)
         episodes.append(ep)
         sim_s += ep.duration_s
         bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x")

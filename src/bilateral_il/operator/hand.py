@@ -80,7 +80,8 @@ class ScriptedOperator:
     def _next_segment(self, rig) -> None:
         uvw0, press0 = self._uvw[min(self._k, len(self._uvw)) - 1], self._press[min(self._k, len(self._press)) - 1]
         if self._descending and self.surface_w is None:
-            raise RuntimeError(f"the operator felt no contact within {self.cfg.max_descend_s} s of descent: "
+            raise RuntimeError(f"the operator felt no contact within "
+                               f"{self.cfg.max_descend_s * self.cfg.descend_speed_m_s * 1e3:.0f} mm of descent: "
                                "the surface is out of reach")
         self._seg_index += 1
         if self._seg_index >= len(self.plan):  # plan finished: hold the last reference
@@ -105,7 +106,8 @@ class ScriptedOperator:
         press = np.full(steps, press0)
         if seg.kind == "descend":
             t = np.arange(1, steps + 1) * self.dt  # speed ramps linearly to its constant value over _RAMP_S
-            travelled = cfg.descend_speed_m_s * np.where(t < _RAMP_S, t**2 / (2 * _RAMP_S), t - _RAMP_S / 2)
+            speed = cfg.descend_speed_m_s if seg.speed_m_s is None else seg.speed_m_s
+            travelled = speed * np.where(t < _RAMP_S, t**2 / (2 * _RAMP_S), t - _RAMP_S / 2)
             uvw[:, 2] = uvw0[2] - travelled
             press[:] = 0.0
             return uvw, press

@@ -71,6 +71,10 @@ class OperatorConfig:
     """Start height along the normal [m]: the same whatever the surface, so a model cannot know it at t = 0."""
     descend_speed_m_s: float = 0.025
     """Constant approach speed until contact is felt [m/s] (spec §12 point 4)."""
+    first_descend_speed_m_s: float | None = None
+    """Deviation (option): the first descent's speed, from the hover pose to the first touch [m/s] (None:
+    descend_speed_m_s). A model predicting 0.4 s ahead cannot know where the paper is until it touches, so it
+    extrapolates the descent into the paper by up to this speed times 0.4 s."""
     contact_felt_n: float = 0.2
     """Resistance along the normal that the hand takes for contact [N]."""
     max_descend_s: float = 6.0
@@ -103,6 +107,8 @@ class Segment:
     press_n: float = 0.0
     stroke: int = -1
     """Index of the template stroke this segment draws, −1 when none."""
+    speed_m_s: float | None = None
+    """descend: its constant speed [m/s] (None: OperatorConfig.descend_speed_m_s)."""
 
 
 def split_at_corners(path: np.ndarray, corner_deg: float) -> list[np.ndarray]:
@@ -125,7 +131,8 @@ def _pen_down(cfg: OperatorConfig, style: OperatorStyle, stroke: np.ndarray, ind
     pieces = pieces if pieces is not None else split_at_corners(stroke, cfg.corner_deg)
     speed = cfg.stroke_speed_m_s * style.speed_scale
     duration = sum(max(cfg.min_move_s, path_length(p) / speed) for p in pieces)
-    return [Segment("descend", cfg.max_descend_s),
+    descent = cfg.first_descend_speed_m_s if index == 0 and cfg.first_descend_speed_m_s else cfg.descend_speed_m_s
+    return [Segment("descend", cfg.max_descend_s * cfg.descend_speed_m_s / descent, speed_m_s=descent),
             Segment("press", cfg.press_s, press_n=press),
             Segment("stroke", duration, pieces=pieces, press_n=press, stroke=index),
             Segment("release", cfg.release_s),
