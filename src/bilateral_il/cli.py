@@ -274,7 +274,8 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "io_to_io",
                  "upper_grid_phases", "goal_noise", "lower_goal_dip_mm", "lower_input_noise", "upper_input_noise",
                  "upper_velocity_noise", "upper_torque_noise", "upper_time_warps",
-                 "upper_height_shifts_mm", "upper_height_shift_descent", "upper_ensemble", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shifts_mm", "upper_height_shift_descent", "upper_height_shift_plane_mm", "upper_ensemble",
+                 *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -707,6 +708,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "approach stretched to the new depth at about the demonstrations' speed, the shift growing "
                          "along it, as an episode at an untrained height starts (default: the whole sequence "
                          "shifted, hover pose included)")
+    tr.add_argument("--upper-height-shift-plane-mm", type=float, default=None, metavar="MM",
+                    help="with --upper-height-shifts-mm: each shifted sequence also moves along the paper by x and y "
+                         "drawn uniformly within +-MM, so that the upper layer reads the height alike wherever the "
+                         "pen is (default 0)")
     tr.add_argument("--upper-ensemble", type=int, default=None, metavar="K",
                     help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
                          "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "
@@ -875,7 +880,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
                          "goal-dip (the lower layer on goals moved up to 10 mm under the paper), long-rest, "
-                         "slow-landing (the first descent at 12.5 mm/s, not 25), "
+                         "slow-landing (the first descent at 12.5 mm/s, not 25), upper-shift-plane (with upper-shift: the "
+                         "shifted sequences also moved up to 10 mm along the paper), "
                          "upper-e200, upper-e75 (75 %% of the preset's upper "
                          "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "

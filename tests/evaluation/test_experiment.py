@@ -114,6 +114,9 @@ def test_recipes_combine():
     assert descent.train == {"upper_height_shifts_mm": [-12.0, 12.0], "upper_height_shift_descent": True}
     with pytest.raises(ExperimentError, match="add upper-shift"):
         recipe("upper-shift-descent")
+    assert recipe("upper-shift+upper-shift-plane").train["upper_height_shift_plane_mm"] == 10.0
+    with pytest.raises(ExperimentError, match="add upper-shift"):
+        recipe("upper-shift-plane")
     for clash in ("upper-ens4+upper-select", "dagger+upper-ens4"):
         with pytest.raises(ExperimentError, match="does not combine"):
             recipe(clash)

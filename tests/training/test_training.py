@@ -189,8 +189,41 @@ def test_height_shift_lifts_both_tips_and_keeps_velocities_and_torques():
         assert np.allclose(forward(up[:, arm]) - forward(s[:, arm]), [0, 0, 0.012], atol=1e-12)
     assert np.array_equal(up[:, 1::3], s[:, 1::3]) and np.array_equal(up[:, 2::3], s[:, 2::3])
     assert np.allclose(height_shifted(up, -12.0, 3), s, atol=1e-12)
+    aside = height_shifted(s, 12.0, 3, plane_mm=(5.0, -3.0))  # written elsewhere on the paper too
+    for arm in (slice(0, 9, 3), slice(9, 18, 3)):
+        assert np.allclose(forward(aside[:, arm]) - forward(s[:, arm]), [0.005, -0.003, 0.012], atol=1e-12)
+    assert np.array_equal(aside[:, 1::3], s[:, 1::3]) and np.array_equal(aside[:, 2::3], s[:, 2::3])
     with pytest.raises(ValueError, match="height shift \\+500 mm"):
         height_shifted(s, 500.0, 3)
+
+
+def test_plane_shifts_move_each_shifted_copy_apart_and_leave_the_originals():
+    from dataclasses import replace
+
+    from bilateral_il.sim.kinematics import forward, inverse
+    from bilateral_il.training.runs import layer_data
+
+    T = 400  # 0.4 s at 1 kHz along x on a 45 mm paper; decimated: 20 sequences of 20 steps each
+    path = np.stack([np.linspace(0.17, 0.20, T), np.zeros(T), np.full(T, 0.045)], axis=1)
+    state = np.zeros((T, 9))
+    state[:, 0::3] = inverse(path)
+    episodes = [Episode(1000.0, state + 1e-4 * k, state, "write") for k in range(3)]
+    cfg = ModelConfig("lstm", "f2fl", 3, {"hidden": 4, "layers": 1})
+    base = TrainConfig(epochs=1, val_fraction=0.34, height_shifts_mm=(-6.0, 6.0))
+    plain, moved = (layer_data(episodes, cfg, replace(base, height_shift_plane_mm=p)) for p in (0.0, 10.0))
+    n = len(plain.train["inputs"]) // 3  # the originals, then each shift's copies
+    assert torch.equal(plain.train["inputs"][:n], moved.train["inputs"][:n])
+
+    def first_tips(d):  # mm, each sequence's first step
+        full = np.zeros((len(d.train["inputs"]), 18))
+        full[:, :9] = d.train["inputs"][:, 0].numpy()
+        return 1000 * forward(d.normaliser.denormalise(full)[:, 0:9:3])
+
+    offsets = (first_tips(moved) - first_tips(plain))[n:]
+    assert np.allclose(offsets[:, 2], 0, atol=1e-3) and np.abs(offsets[:, :2]).max() <= 10.0 + 1e-3
+    assert offsets[:, :2].std(axis=0).min() > 4.0  # one draw per copy: uniform within ±10 mm has a std of 5.8
+    with pytest.raises(ValueError, match="needs height"):
+        TrainConfig(height_shift_plane_mm=10.0)
 
 
 def test_a_descent_height_shift_keeps_the_hover_start_and_the_descent_speed():

@@ -242,6 +242,8 @@ RECIPES = {
     "upper-shift-descent": Recipe(train={"upper_height_shift_descent": True}),
     # instead of upper-shift: shifts 6 mm apart, so that no height lies 12 mm from the next one trained
     "upper-shift-fine": Recipe(train={"upper_height_shifts_mm": [-12.0, -6.0, 6.0, 12.0]}),
+    # with upper-shift: the shifted sequences also moved along the paper, up to 10 mm in x and y
+    "upper-shift-plane": Recipe(train={"upper_height_shift_plane_mm": 10.0}),
     "long-rest": Recipe(rest_s=2.5),
     # the first landing at half the speed: the upper layer's goal, 0.4 s ahead, then dips half as far into the paper
     "slow-landing": Recipe(first_descent_mm_s=12.5),
@@ -290,6 +292,8 @@ def recipe(name: str) -> Recipe:
     if (out.train.get("upper_ensemble") or 1) > 1 and (out.upper_candidates > 1 or out.dagger_rounds):
         raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4) does not combine with "
                               "upper-select or dagger, which choose or refine one upper layer")
+    if out.train.get("upper_height_shift_plane_mm") and not out.train.get("upper_height_shifts_mm"):
+        raise ExperimentError(f"--recipes {name!r}: upper-shift-plane moves upper-shift's sequences; add upper-shift")
     if out.train.get("upper_height_shift_descent") and not out.train.get("upper_height_shifts_mm"):
         raise ExperimentError(f"--recipes {name!r}: upper-shift-descent changes how upper-shift shifts; "
                               "add upper-shift")

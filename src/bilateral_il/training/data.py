@@ -35,7 +35,7 @@ def _touching(z: np.ndarray) -> np.ndarray:
 
 
 def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool = False,
-                   dt_s: float = MODEL_PERIOD_S) -> np.ndarray:
+                   dt_s: float = MODEL_PERIOD_S, plane_mm: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """The sequence (SI, one step per dt_s) as if the task stood shift_mm higher: both arms' joint angles moved so
     that each tip is that much higher at every step (the simulated arm's closed-form kinematics); velocities and
     torques kept as they were, since the contact torques, not the height, say when the pen touches.
@@ -45,7 +45,9 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
     hold at hover and the descent) is stretched in time by the ratio of the depths, so the descent keeps about
     its speed; the shift grows along that part from 0 to shift_mm (from the first step, so the hold at hover
     drifts a little), and the velocities are scaled by the stretch and gain the rate of the added angles
-    everywhere (small once the shift is constant: the added angles then change only with the pose)."""
+    everywhere (small once the shift is constant: the added angles then change only with the pose).
+
+    plane_mm moves both tips by (x, y) [mm] too, over the whole sequence: the task written elsewhere on the paper."""
     if n_joints != 3:
         raise ValueError(f"height shifts need the 3-joint arm's kinematics, the data has {n_joints} joints")
     follower = [3 * j for j in range(n_joints)]
@@ -69,6 +71,7 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
         angles = [first + 3 * j for j in range(n_joints)]
         tip = forward(s[:, angles])
         tip[:, 2] += profile
+        tip[:, :2] += np.asarray(plane_mm) / 1000.0
         try:
             out[:, angles] = inverse(tip)
         except ValueError as e:

@@ -68,8 +68,11 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
     normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
     norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
     scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
-    train_seqs = train_seqs + [height_shifted(s, h, model_cfg.n_joints, cfg.height_shift_descent)
-                               for h in cfg.height_shifts_mm for s in train_seqs]
+    plane = np.random.default_rng([cfg.seed, 7]).uniform(  # 7: a stream of its own, apart from the goal dips'
+        -cfg.height_shift_plane_mm, cfg.height_shift_plane_mm, (len(cfg.height_shifts_mm), len(train_seqs), 2))
+    train_seqs = train_seqs + [height_shifted(s, h, model_cfg.n_joints, cfg.height_shift_descent,
+                                              plane_mm=tuple(plane[i, j]))
+                               for i, h in enumerate(cfg.height_shifts_mm) for j, s in enumerate(train_seqs)]
     train_seqs = train_seqs + [time_warped(s, r) for r in cfg.time_warps for s in train_seqs]
     tensors = lambda seqs, sources=None: model_tensors(  # noqa: E731
         norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal, cfg.grid_phases,
@@ -253,6 +256,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
     lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_input_noise, upper_input_noise,
     upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm, upper_height_shift_descent,
+    upper_height_shift_plane_mm,
     upper_ensemble, max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns
     each trained layer's metrics."""
     run = Path(run)
@@ -282,7 +286,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                       "torque_input_noise": pick("upper_torque_noise"),
                       "time_warps": tuple(pick("upper_time_warps") or ()),
                       "height_shifts_mm": tuple(pick("upper_height_shifts_mm") or ()),
-                      "height_shift_descent": bool(pick("upper_height_shift_descent"))},
+                      "height_shift_descent": bool(pick("upper_height_shift_descent")),
+                      "height_shift_plane_mm": pick("upper_height_shift_plane_mm") or 0.0},
             "lower": {"goal_noise": pick("goal_noise") or 0.0, "input_noise": pick("lower_input_noise") or 0.0,
                       "goal_dip_mm": pick("lower_goal_dip_mm") or 0.0,
                       "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})

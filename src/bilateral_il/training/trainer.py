@@ -65,6 +65,11 @@ class TrainConfig:
     """With height_shifts_mm: each shifted sequence starts from the demonstrations' hover pose, its approach (all
     before the first contact) stretched to the new depth at about their speed (see `height_shifted`), as an
     episode at an untrained height starts; off: the whole sequence is shifted, hover pose included."""
+    height_shift_plane_mm: float = 0.0
+    """With height_shifts_mm: each shifted sequence also moves in the paper's plane by (x, y) drawn uniformly
+    within ±this [mm] (one draw per sequence and shift, from the seed), so that the layer reads the height alike
+    wherever the tip is: an arm pressed towards a goal under the paper slides its pen along +x, and a layer that
+    reads a tip 15 mm along +x as 9 mm lower follows it down. 0: shifted in height alone."""
     grid_phases: bool = False
     """Deviation (option): a coarse layer (an upper layer on the 20- or 10-step grid) trains on every phase of its
     grid, as decimation keeps every phase of the 1 kHz record: grid times the sequences. Off: phase 0 only."""
@@ -84,6 +89,9 @@ class TrainConfig:
             raise ValueError(f"time warps must be > 0, got {self.time_warps}")
         object.__setattr__(self, "time_warps", tuple(float(r) for r in self.time_warps))
         object.__setattr__(self, "height_shifts_mm", tuple(float(h) for h in self.height_shifts_mm))
+        if self.height_shift_plane_mm < 0 or (self.height_shift_plane_mm and not self.height_shifts_mm):
+            raise ValueError(f"height_shift_plane_mm (--upper-height-shift-plane-mm) must be >= 0 and needs height "
+                             f"shifts (--upper-height-shifts-mm), got {self.height_shift_plane_mm}")
         if self.height_shift_descent and not self.height_shifts_mm:
             raise ValueError("height_shift_descent (--upper-height-shift-descent) needs height shifts "
                              "(--upper-height-shifts-mm)")
