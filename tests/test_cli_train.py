@@ -90,10 +90,12 @@ def test_upper_goal_error_script(data, tmp_path):
     assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
                  "--out", str(run), "--quiet"]) == 0
     script = Path(__file__).parents[1] / "scripts" / "upper_goal_error.py"
-    r = subprocess.run([sys.executable, str(script), str(run), str(data)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    lines = r.stdout.strip().split("\n")
-    assert [line.split(" mm:")[0] for line in lines] == ["50", "40"] and all("height RMS" in line for line in lines)
+    for extra in ([], ["--plane-mm", "5,0"]):  # as recorded, and written 5 mm further along x
+        r = subprocess.run([sys.executable, str(script), str(run), str(data), *extra], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        lines = r.stdout.strip().split("\n")
+        assert [line.split(" mm:")[0] for line in lines] == ["50", "40"]
+        assert all("height RMS" in line and "where the pen touches" in line for line in lines)
 
 
 def test_closed_loop_goals_script_replays_a_trial(data, tmp_path, capsys):
