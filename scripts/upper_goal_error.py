@@ -36,15 +36,15 @@ def main() -> None:
     layers = [load_layer(run / d) for d in upper_dirs(manifest)]
     if any(model.config.scheme != "upper1" for model, _, _ in layers):
         raise SystemExit(f"{args.run}: a Proposed I upper layer is needed")
+    grid, n3 = layers[0][2]["grid"], 3 * layers[0][0].config.n_joints  # an ensemble's members share both
     errors: dict[float, list] = {}
     for path in args.data:
         for ep in load_dataset(Path(path)):
+            s = decimate(ep)[0][::grid]
+            if plane != (0.0, 0.0):
+                s = height_shifted(s, 0.0, n3 // 3, plane_mm=plane)
             goals = []
-            for model, norm, config in layers:
-                s = decimate(ep)[0][::config["grid"]]
-                if plane != (0.0, 0.0):
-                    s = height_shifted(s, 0.0, model.config.n_joints, plane_mm=plane)
-                n3 = 3 * model.config.n_joints
+            for model, norm, _ in layers:
                 x = torch.as_tensor(norm.normalise(s)[:, list(model.scheme.inputs)], dtype=torch.float32)[None]
                 with torch.no_grad():
                     y, _, _ = model.unroll(x, model.init_state(1), 0, 1)

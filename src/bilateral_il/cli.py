@@ -130,7 +130,7 @@ def _dataset_error(fn, *args, **kwargs):
 def cmd_collect(args) -> int:
     from .control import preset
     from .operator import Task
-    from .operator.collect import collect, default_repetitions
+    from .operator.collect import collect, default_repetitions, hand_overrides
     from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
 
     reps = args.repetitions or default_repetitions(args.task, args.text)
@@ -141,8 +141,6 @@ def cmd_collect(args) -> int:
     first = args.first_descent_mm_s
     if first is not None and not (np.isfinite(first) and 2.0 <= first <= 100.0):
         raise UsageError(f"--first-descent-mm-s {first} mm/s is out of range: valid is 2 to 100 mm/s")
-    hand = ({} if args.rest_s is None else {"rest_s": args.rest_s}) | \
-        ({} if first is None else {"first_descend_speed_m_s": first / 1e3})
     if args.task == "write":
         if not args.heights:
             raise UsageError("--task write needs --heights MM,MM,... (valid: "
@@ -160,7 +158,7 @@ def cmd_collect(args) -> int:
     out = Path(args.out)
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
                                  args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
-                                 args.dart_force_n, hand)
+                                 args.dart_force_n, hand_overrides(args.rest_s, first))
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 

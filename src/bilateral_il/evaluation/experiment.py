@@ -30,7 +30,7 @@ from ..data import load_dataset
 from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
-from ..operator.collect import collect, default_repetitions
+from ..operator.collect import collect, default_repetitions, hand_overrides
 from ..runtime.policy import upper_dirs
 from ..training.runs import HIERARCHIES, train_run, upper_layer_names, write_hierarchy_manifest
 from .dagger import dagger
@@ -211,8 +211,7 @@ class Recipe:
     @property
     def hand(self) -> dict:
         """The operator's settings over its defaults (`collect(..., hand=)`)."""
-        return ({} if self.rest_s is None else {"rest_s": self.rest_s}) | \
-            ({} if self.first_descent_mm_s is None else {"first_descend_speed_m_s": self.first_descent_mm_s / 1e3})
+        return hand_overrides(self.rest_s, self.first_descent_mm_s)
 
 
 RECIPES = {

@@ -34,6 +34,12 @@ def condition_of(task: Task) -> dict:
     return {"paper_height_mm": task.paper_height_mm} if task.kind == "write" else {"tilt_deg": task.tilt_deg}
 
 
+def hand_overrides(rest_s: float | None = None, first_descent_mm_s: float | None = None) -> dict:
+    """The collect options as OperatorConfig fields over the task's defaults (None: the default)."""
+    return ({} if rest_s is None else {"rest_s": rest_s}) | \
+        ({} if first_descent_mm_s is None else {"first_descend_speed_m_s": first_descent_mm_s / 1e3})
+
+
 def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info: dict,
                    sensor_noise_rad: float = 0.0, direct_teaching: bool = False, dart_force_n: float = 0.0,
                    hand: dict | None = None) -> Episode:
