@@ -136,6 +136,8 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "prop1", "--upper-input-noise", "-0.1"], ["--upper-input-noise -0.1", ">= 0"]),
     (["--model", "prop1", "--lower-input-noise", "-0.1"], ["--lower-input-noise -0.1", ">= 0"]),
     (["--model", "prop1", "--lower-goal-dip-mm", "-2"], ["--lower-goal-dip-mm -2", ">= 0 mm"]),
+    (["--model", "prop1", "--lower-goal-dip-mm", "2", "--lower-goal-landing-dip"], ["--lower-goal-landing-dip",
+                                                                                    "choose one"]),
     (["--model", "prop1", "--upper-ensemble", "0"], ["--upper-ensemble 0", "integer >= 1"]),
     (["--model", "lstm", "--upper-ensemble", "2"], ["--upper-ensemble", "prop1 and prop2"]),
     (["--model", "prop1", "--layer", "lower", "--upper-ensemble", "2"], ["--upper-ensemble", "--layer upper"]),

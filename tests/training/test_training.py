@@ -259,6 +259,31 @@ def test_a_descent_height_shift_keeps_the_hover_start_and_the_descent_speed():
         height_shifted(s, 43.0, 3, descent=True)
 
 
+def test_landing_lowered_moves_only_the_goal_of_the_first_landing_by_a_share_of_a_period_of_descent():
+    from bilateral_il.sim.kinematics import forward, inverse
+    from bilateral_il.training.data import landing_lowered
+
+    # descent from 90 mm at 0.5 mm a step (25 mm/s) to the paper at 70 mm, reached at step 40; on the paper to
+    # step 70, a lift to 78 mm and a second landing at step 90, on the paper to the end
+    z = np.concatenate([0.090 - 0.0005 * np.arange(40), np.full(30, 0.070), np.linspace(0.070, 0.078, 10),
+                        np.linspace(0.078, 0.070, 10), np.full(30, 0.070)])
+    path = np.stack([np.linspace(0.17, 0.20, len(z)), np.zeros(len(z)), z], axis=1)
+    s = np.zeros((len(z), 18))
+    s[:, 0:9:3] = s[:, 9:18:3] = inverse(path)
+    s[:, 1::3], s[:, 2::3] = 0.3, -0.1
+    low = landing_lowered(s, 20, 3, 0.5)
+    # the period of the first landing starts at step 20 (in the air, 80 mm) and ends at 40 (touching): the goal
+    # read there, step 40's pose, goes half of 20 steps x 0.5 mm under the paper; nothing else moves
+    tip = forward(low[:, 0:9:3])
+    assert np.isclose(tip[40, 2], 0.070 - 0.5 * 20 * 0.0005, atol=1e-9)
+    assert np.allclose(tip[40, :2], path[40, :2], atol=1e-9)
+    changed = np.nonzero(np.any(low != s, axis=1))[0]
+    assert changed.tolist() == [40]
+    assert np.array_equal(low[:, 9:], s[:, 9:]) and np.array_equal(low[:, 1:9:3], s[:, 1:9:3])
+    assert np.allclose(landing_lowered(s, 20, 3, 0.0), s, atol=1e-12)
+    assert np.array_equal(landing_lowered(s[50:], 20, 3, 1.0), s[50:])  # starts on the paper: no first landing
+
+
 def test_contact_lowered_goals_go_under_the_paper_only_where_the_pen_touches():
     from bilateral_il.sim.kinematics import forward, inverse
     from bilateral_il.training.data import contact_lowered

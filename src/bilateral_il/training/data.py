@@ -96,6 +96,27 @@ def contact_lowered(s: np.ndarray, dip_mm: float, n_joints: int) -> np.ndarray:
     return out
 
 
+def landing_lowered(s: np.ndarray, period: int, n_joints: int, share: float) -> np.ndarray:
+    """The sequence (SI) with the follower's pose at the end of the refresh period in which its pen first lands
+    (in the air at the period's start, touching at its end) moved down by `share` of a period's descent at the
+    speed the tip had at the period's start: as a goal, where an upper layer that cannot see the paper may put it,
+    a period ahead of a pen about to land (up to 10 mm under the paper at 25 mm/s and 0.4 s). The rest, the
+    leader, velocities and torques are kept."""
+    if n_joints != 3:
+        raise ValueError(f"lowered landings need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    angles = [3 * j for j in range(n_joints)]
+    tip = forward(s[:, angles])
+    touching = _touching(tip[:, 2])
+    out = s.copy()
+    start = next((t for t in range(period, len(s) - period, period) if not touching[t] and touching[t + period]),
+                 None)
+    if start is not None:
+        speed = max(0.0, tip[start - 1, 2] - tip[start, 2])  # [m per step], downwards
+        tip[start + period, 2] -= share * period * speed
+        out[start + period, angles] = inverse(tip[start + period:start + period + 1])[0]
+    return out
+
+
 def model_tensors(sequences: list[np.ndarray], scheme: Scheme, n_joints: int, grid: int = 1,
                   goal: GoalSpec | None = None, grid_phases: bool = False,
                   goal_sources: list[np.ndarray] | None = None) -> dict[str, torch.Tensor]:
