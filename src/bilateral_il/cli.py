@@ -270,7 +270,7 @@ TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
                  "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight",
                  "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
-                 "lower_goal_landing_dip", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
+                 "lower_goal_landing_dip_periods", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
                  "upper_torque_noise", "upper_time_warps", "upper_height_shifts_mm", "upper_height_shift_descent",
                  "upper_height_shift_plane_mm", "upper_ensemble", *TRAIN_SIZE_FLAGS)
 
@@ -319,9 +319,12 @@ def cmd_train(args) -> int:
             raise UsageError(f"--{name.replace('_', '-')} {pick(name)}: a standard deviation must be >= 0")
     if (pick("lower_goal_dip_mm") or 0.0) < 0:
         raise UsageError(f"--lower-goal-dip-mm {pick('lower_goal_dip_mm')}: a depth must be >= 0 mm")
-    if pick("lower_goal_dip_mm") and pick("lower_goal_landing_dip"):
-        raise UsageError("--lower-goal-dip-mm with --lower-goal-landing-dip: both lower the lower layer's goals; "
-                         "choose one")
+    if (pick("lower_goal_landing_dip_periods") or 0) < 0:
+        raise UsageError(f"--lower-goal-landing-dip-periods {pick('lower_goal_landing_dip_periods')}: a number of "
+                         "refresh periods must be >= 0")
+    if pick("lower_goal_dip_mm") and pick("lower_goal_landing_dip_periods"):
+        raise UsageError("--lower-goal-dip-mm with --lower-goal-landing-dip-periods: both lower the lower layer's "
+                         "goals; choose one")
     ensemble = pick("upper_ensemble", 1)
     if not isinstance(ensemble, int) or ensemble < 1:
         raise UsageError(f"--upper-ensemble {ensemble!r}: the number of upper layers must be an integer >= 1")
@@ -683,11 +686,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "whose pen touches the paper moved down by a dip drawn per sequence, uniform up to MM, "
                          "targets unchanged, so that it presses rather than slides where an upper layer puts its "
                          "goals under the paper (default 0: the true goals)")
-    tr.add_argument("--lower-goal-landing-dip", action="store_true", default=None,
-                    help="deviation from the paper (option, writing): train a hierarchy's lower layer with the goal "
-                         "of the refresh period in which the pen first lands moved down by a share (uniform in 0-1, "
-                         "drawn per sequence) of a period's descent, targets unchanged, as an upper layer that cannot "
-                         "see the paper sets it, up to 10 mm under it (default: the true goals)")
+    tr.add_argument("--lower-goal-landing-dip-periods", type=int, default=None, metavar="K",
+                    help="deviation from the paper (option, writing): train a hierarchy's lower layer with the goals "
+                         "of the refresh period in which the pen first lands and of the K-1 after it moved down by a "
+                         "share (uniform in 0-1, drawn per sequence) of a period's descent, fading over the K, "
+                         "targets unchanged, as an upper layer that cannot see the paper sets them, up to 10 mm "
+                         "under it (default 0: the true goals)")
     tr.add_argument("--lower-input-noise", type=float, default=None, metavar="STD",
                     help="deviation from the paper (option): Gaussian noise of this standard deviation (normalised "
                          "units) on a hierarchy's lower-layer state inputs in training (not its goals), targets "

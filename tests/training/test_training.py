@@ -282,6 +282,11 @@ def test_landing_lowered_moves_only_the_goal_of_the_first_landing_by_a_share_of_
     assert np.array_equal(low[:, 9:], s[:, 9:]) and np.array_equal(low[:, 1:9:3], s[:, 1:9:3])
     assert np.allclose(landing_lowered(s, 20, 3, 0.0), s, atol=1e-12)
     assert np.array_equal(landing_lowered(s[50:], 20, 3, 1.0), s[50:])  # starts on the paper: no first landing
+    # over three periods: the goals read at steps 40, 60 and 80 go 3/3, 2/3 and 1/3 of the dip down
+    low3 = landing_lowered(s, 20, 3, 0.5, periods=3)
+    assert np.nonzero(np.any(low3 != s, axis=1))[0].tolist() == [40, 60, 80]
+    assert np.allclose(forward(low3[[40, 60, 80], 0:9:3])[:, 2] - z[[40, 60, 80]], -0.005 * np.array([3, 2, 1]) / 3,
+                       atol=1e-9)
 
 
 def test_contact_lowered_goals_go_under_the_paper_only_where_the_pen_touches():

@@ -231,8 +231,10 @@ RECIPES = {
     "goal-noise": Recipe(train={"goal_noise": 0.05}),
     "lower-noise": Recipe(train={"lower_input_noise": 0.2}),
     "goal-dip": Recipe(train={"lower_goal_dip_mm": 10.0}),
-    # the goal of the first landing's period moved towards the descent's continuation, as a blind upper layer sets it
-    "landing-dip": Recipe(train={"lower_goal_landing_dip": True}),
+    # the goal of the first landing's period (landing-dip3: and of the two after it) up to a period's descent under
+    # the paper, as an upper layer that cannot see the paper sets it
+    "landing-dip": Recipe(train={"lower_goal_landing_dip_periods": 1}),
+    "landing-dip3": Recipe(train={"lower_goal_landing_dip_periods": 3}),
     "lower-ar5": Recipe(train={"ar": 5}),
     "upper-ar1": Recipe(train={"upper_ar": 1}),
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),

@@ -96,12 +96,13 @@ def contact_lowered(s: np.ndarray, dip_mm: float, n_joints: int) -> np.ndarray:
     return out
 
 
-def landing_lowered(s: np.ndarray, period: int, n_joints: int, share: float) -> np.ndarray:
+def landing_lowered(s: np.ndarray, period: int, n_joints: int, share: float, periods: int = 1) -> np.ndarray:
     """The sequence (SI) with the follower's pose at the end of the refresh period in which its pen first lands
     (in the air at the period's start, touching at its end) moved down by `share` of a period's descent at the
     speed the tip had at the period's start: as a goal, where an upper layer that cannot see the paper may put it,
-    a period ahead of a pen about to land (up to 10 mm under the paper at 25 mm/s and 0.4 s). The rest, the
-    leader, velocities and torques are kept."""
+    a period ahead of a pen about to land (up to 10 mm under the paper at 25 mm/s and 0.4 s). With `periods` k,
+    the goals of the k - 1 periods after it too, the dip fading linearly ((k - i) / k of it in the i-th), as an
+    upper layer's goals rise back to the paper. The rest, the leader, velocities and torques are kept."""
     if n_joints != 3:
         raise ValueError(f"lowered landings need the 3-joint arm's kinematics, the data has {n_joints} joints")
     angles = [3 * j for j in range(n_joints)]
@@ -111,9 +112,10 @@ def landing_lowered(s: np.ndarray, period: int, n_joints: int, share: float) -> 
     start = next((t for t in range(period, len(s) - period, period) if not touching[t] and touching[t + period]),
                  None)
     if start is not None:
-        speed = max(0.0, tip[start - 1, 2] - tip[start, 2])  # [m per step], downwards
-        tip[start + period, 2] -= share * period * speed
-        out[start + period, angles] = inverse(tip[start + period:start + period + 1])[0]
+        dip = share * period * max(0.0, tip[start - 1, 2] - tip[start, 2])  # [m]; the speed in m per step, down
+        ends = [t for t in range(start + period, len(s), period)][:periods]
+        tip[ends, 2] -= dip * (periods - np.arange(len(ends))) / periods
+        out[np.ix_(ends, angles)] = inverse(tip[ends])
     return out
 
 

@@ -81,10 +81,10 @@ def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig
     if cfg.goal_dip_mm > 0:  # one dip per sequence, uniform in [0, goal_dip_mm]
         rng = np.random.default_rng(cfg.seed)
         sources = [contact_lowered(s, rng.uniform(0, cfg.goal_dip_mm), model_cfg.n_joints) for s in train_seqs]
-    if cfg.goal_landing_dip:  # one share per sequence, uniform in [0, 1]
+    if cfg.goal_landing_dip_periods:  # one share per sequence, uniform in [0, 1]
         rng = np.random.default_rng([cfg.seed, 11])
-        sources = [landing_lowered(s, model_cfg.goal.period, model_cfg.n_joints, rng.uniform())
-                   for s in train_seqs]
+        sources = [landing_lowered(s, model_cfg.goal.period, model_cfg.n_joints, rng.uniform(),
+                                   cfg.goal_landing_dip_periods) for s in train_seqs]
     return LayerData(normaliser, tensors(train_seqs, sources), tensors(val_seqs),
                      hold_baseline_loss(norm(val_seqs), scheme, grid), train_ids, val_ids)
 
@@ -258,10 +258,11 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     k-th layer of the upper ensemble, and the caller writes the manifest once every member is trained). `settings`
     holds the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
     upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
-    lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip, lower_input_noise,
-    upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
-    upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble, max_train_seconds (per layer and
-    member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's metrics."""
+    lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods,
+    lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps,
+    upper_height_shifts_mm, upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble,
+    max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns
+    each trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
@@ -293,7 +294,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                       "height_shift_plane_mm": pick("upper_height_shift_plane_mm") or 0.0},
             "lower": {"goal_noise": pick("goal_noise") or 0.0, "input_noise": pick("lower_input_noise") or 0.0,
                       "goal_dip_mm": pick("lower_goal_dip_mm") or 0.0,
-                      "goal_landing_dip": bool(pick("lower_goal_landing_dip")),
+                      "goal_landing_dip_periods": pick("lower_goal_landing_dip_periods") or 0,
                       "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})
         cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16,
                               "angle_weight": pick("angle_weight") or 1.0} | per_layer),

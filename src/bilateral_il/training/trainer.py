@@ -44,11 +44,12 @@ class TrainConfig:
     down by a dip drawn per sequence, uniform up to this many mm (see `contact_lowered`), its targets unchanged:
     in closed loop an upper layer unsure of the paper's height puts its goals under it as the pen lands, and a
     lower layer that follows them there presses the pen sideways; 0 (the paper): the true goals."""
-    goal_landing_dip: bool = False
+    goal_landing_dip_periods: int = 0
     """Deviation (option, writing): a lower layer trains with the goal of the refresh period in which the pen first
-    lands moved down by a share (drawn per sequence, uniform in [0, 1]) of a period's descent (see
-    `landing_lowered`), its targets unchanged: the goal an upper layer sets a period ahead of a pen about to land
-    on a paper it cannot see, up to 10 mm under it. Off (the paper): the true goals."""
+    lands, and of the periods after it up to this many in all, moved down by a share (drawn per sequence, uniform
+    in [0, 1]) of a period's descent, fading over those periods (see `landing_lowered`), its targets unchanged:
+    the goals an upper layer sets around the landing on a paper it cannot see, up to 10 mm under it. 0 (the
+    paper): the true goals."""
     input_noise: float = 0.0
     """Deviation (option): Gaussian noise of this standard deviation (normalised units) on every measured input
     during training, targets unchanged, so that the model learns to recover from states off the demonstrations;
@@ -87,8 +88,10 @@ class TrainConfig:
                              f"{self.checkpoint_every} must be >= 1")
         if self.goal_dip_mm < 0:
             raise ValueError(f"the goal dip must be >= 0 mm, got {self.goal_dip_mm}")
-        if self.goal_dip_mm and self.goal_landing_dip:
-            raise ValueError("goal_dip_mm and goal_landing_dip lower the goals two ways; choose one")
+        if self.goal_landing_dip_periods < 0:
+            raise ValueError(f"goal_landing_dip_periods must be >= 0, got {self.goal_landing_dip_periods}")
+        if self.goal_dip_mm and self.goal_landing_dip_periods:
+            raise ValueError("goal_dip_mm and goal_landing_dip_periods lower the goals two ways; choose one")
         if min(self.goal_noise, self.input_noise, self.velocity_input_noise or 0.0, self.torque_input_noise or 0.0) < 0:
             raise ValueError(f"noise standard deviations must be >= 0, got goal {self.goal_noise}, input "
                              f"{self.input_noise}, velocity {self.velocity_input_noise}, torque {self.torque_input_noise}")
