@@ -17,7 +17,8 @@ import torch
 
 from bilateral_il.data import load_dataset
 from bilateral_il.data.preprocess import decimate
-from bilateral_il.runtime.policy import load_layer, upper_dirs
+from bilateral_il.runtime.policy import load_layer
+from bilateral_il.training.runs import layer_dirs
 from bilateral_il.sim import forward
 from bilateral_il.training.data import height_shifted
 
@@ -33,7 +34,7 @@ def main() -> None:
         raise SystemExit(f"--plane-mm {args.plane_mm!r}: expected X,Y in mm, e.g. 15,0")
     run = Path(args.run)
     manifest = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() else {}
-    layers = [load_layer(run / d) for d in upper_dirs(manifest)]
+    layers = [load_layer(run / d) for d in layer_dirs(manifest, "upper")]
     if any(model.config.scheme != "upper1" for model, _, _ in layers):
         raise SystemExit(f"{args.run}: a Proposed I upper layer is needed")
     grid, n3 = layers[0][2]["grid"], 3 * layers[0][0].config.n_joints  # an ensemble's members share both

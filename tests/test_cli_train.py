@@ -142,6 +142,8 @@ def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
     (["--model", "prop1", "--upper-ensemble", "0"], ["--upper-ensemble 0", "integer >= 1"]),
     (["--model", "lstm", "--upper-ensemble", "2"], ["--upper-ensemble", "prop1 and prop2"]),
     (["--model", "prop1", "--layer", "lower", "--upper-ensemble", "2"], ["--upper-ensemble", "--layer upper"]),
+    (["--model", "prop1", "--layer", "upper", "--lower-ensemble", "2"], ["--lower-ensemble", "--layer lower"]),
+    (["--model", "lstm", "--lower-ensemble", "2"], ["--lower-ensemble", "prop1 and prop2"]),
     (["--model", "prop1", "--upper-time-warps", "0.8,0"], ["--upper-time-warps", "> 0"]),
     (["--model", "prop1", "--upper-height-shifts-mm", "12,up"], ["--upper-height-shifts-mm", "heights in mm"]),
     (["--model", "prop1", "--upper-height-shift-descent"],

@@ -272,7 +272,7 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
                  "lower_goal_landing_dip_periods", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
                  "upper_torque_noise", "upper_time_warps", "upper_height_shifts_mm", "upper_height_shift_descent",
-                 "upper_height_shift_plane_mm", "upper_ensemble", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shift_plane_mm", "upper_ensemble", "lower_ensemble", *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -325,13 +325,17 @@ def cmd_train(args) -> int:
     if pick("lower_goal_dip_mm") and pick("lower_goal_landing_dip_periods"):
         raise UsageError("--lower-goal-dip-mm with --lower-goal-landing-dip-periods: both lower the lower layer's "
                          "goals; choose one")
-    ensemble = pick("upper_ensemble", 1)
-    if not isinstance(ensemble, int) or ensemble < 1:
-        raise UsageError(f"--upper-ensemble {ensemble!r}: the number of upper layers must be an integer >= 1")
-    if ensemble > 1 and model not in ("prop1", "prop2"):
-        raise UsageError(f"--upper-ensemble applies to prop1 and prop2, not --model {model}")
-    if ensemble > 1 and args.layer == "lower":
-        raise UsageError("--upper-ensemble with --layer lower: the ensemble is of upper layers (use --layer upper)")
+    for name, other in (("upper", "lower"), ("lower", "upper")):
+        ensemble = pick(f"{name}_ensemble", 1)
+        if not isinstance(ensemble, int) or ensemble < 1:
+            raise UsageError(f"--{name}-ensemble {ensemble!r}: the number of {name} layers must be an integer >= 1")
+        if ensemble > 1 and model not in ("prop1", "prop2"):
+            raise UsageError(f"--{name}-ensemble applies to prop1 and prop2, not --model {model}")
+        if ensemble > 1 and args.layer == other:
+            raise UsageError(f"--{name}-ensemble with --layer {other}: the ensemble is of {name} layers (use "
+                             f"--layer {name})")
+    if pick("lower_ensemble", 1) > 1 and args.lower_from:
+        raise UsageError("--lower-ensemble with --lower-from: the lower layers come from --lower-from's run")
     if args.layer and model not in ("prop1", "prop2"):
         raise UsageError(f"--layer applies to prop1 and prop2, not --model {model}")
     if args.lower_from and model not in ("prop1", "prop2"):
@@ -725,6 +729,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
                          "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "
                          "(default 1)")
+    tr.add_argument("--lower-ensemble", type=int, default=None, metavar="K",
+                    help="deviation from the paper (option): train K lower layers of a hierarchy alike at seeds "
+                         "SEED ... SEED+K-1 (RUN/lower, RUN/lower-seed<S>); the policy averages their commands "
+                         "(default 1)")
     tr.add_argument("--config", help="JSON file with any of these options (flags win)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", required=True, help="run folder")
@@ -888,11 +896,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
-                         "goal-dip (the lower layer on goals moved up to 10 mm under the paper), long-rest, "
+                         "goal-dip (the lower layer on goals moved up to 10 mm under the paper), landing-dip (the "
+                         "lower layer on the first landing's goal up to a period's descent under the paper), "
+                         "landing-dip3 (over that period and the two after it), long-rest, "
                          "slow-landing (the first descent at 12.5 mm/s, not 25), upper-shift-plane (with upper-shift: the "
                          "shifted sequences also moved up to 10 mm along the paper), "
                          "upper-e200, upper-e75 (75 %% of the preset's upper "
-                         "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-select (4 upper "
+                         "epochs), upper-ens4 (4 upper layers, their goals averaged), lower-ens2 (2 lower layers, their "
+                         "commands averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")

@@ -205,22 +205,22 @@ def test_epochs_and_letters_override_the_presets(tmp_path):
     assert load_dataset(out / "data")[0].meta["repetitions"] == 2  # two B's per demonstration
 
 
-def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_upper_ensemble_counts_every_member(tmp_path):
+def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts_every_member(tmp_path):
     import torch
 
     torch.set_num_threads(1)  # as each worker process does
-    # hold: run time only, the paper's run; the ensemble's five layers train on both processes, one each
-    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75", "hold"]
+    # hold: run time only, the paper's run; the ensembles' six layers train on both processes, one each
+    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75+lower-ens2", "hold"]
     kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=recipes)
     one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
     two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
-    key = "prop1-f2fl+lower-noise+upper-ens4+upper-e75"
+    key = "prop1-f2fl+lower-noise+upper-ens4+upper-e75+lower-ens2"
     run = tmp_path / "two" / "runs" / key
-    uppers = json.loads((run / "config.json").read_text())["layers"]["upper"]
-    assert uppers == ["upper", "upper-seed3", "upper-seed4", "upper-seed5"]
+    uppers, lowers = (json.loads((run / "config.json").read_text())["layers"][k] for k in ("upper", "lower"))
+    assert uppers == ["upper", "upper-seed3", "upper-seed4", "upper-seed5"] and lowers == ["lower", "lower-seed3"]
     m = two["methods"][key]
     assert m["settings"]["upper_ensemble"] == 4 and m["settings"]["upper_epochs"] == 2  # 75 % of the preset's 3
-    seconds = [json.loads((run / d / "metrics.json").read_text())["train_seconds"] for d in [*uppers, "lower"]]
+    seconds = [json.loads((run / d / "metrics.json").read_text())["train_seconds"] for d in [*uppers, *lowers]]
     assert m["train_seconds"] == pytest.approx(sum(seconds))
     # an upper-only recipe reuses the paper run's lower layer (listed first, it still trains after that run)
     for where in ("one", "two"):
@@ -243,7 +243,7 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_upper_ensemble_
     for workers in (2, 1):
         (run / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": "lower"}}))
         run_experiment("write-b", TINY, tmp_path / "two", workers=workers, **kwargs)
-        assert json.loads((run / "config.json").read_text())["layers"]["upper"] == uppers, workers
+        assert json.loads((run / "config.json").read_text())["layers"] == {"upper": uppers, "lower": lowers}, workers
         assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
 
 

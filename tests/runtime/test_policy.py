@@ -100,3 +100,31 @@ def test_an_upper_ensemble_averages_its_members_goals(small_write_dataset, tmp_p
             assert not np.allclose(alone[0]._goal, alone[1]._goal)  # two seeds, two upper layers
             assert np.allclose(ensemble._goal, (alone[0]._goal + alone[1]._goal) / 2)
     assert all(np.isfinite(c).all() for c in commands)
+
+
+def test_a_lower_ensemble_averages_its_members_commands(small_write_dataset, tmp_path):
+    run = tmp_path / "ens"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
+                 "--upper-hidden", "4", "--lower-ensemble", "2", "--seed", "5", "--out", str(run), "--quiet"]) == 0
+    manifest = json.loads((run / "config.json").read_text())
+    assert manifest["layers"] == {"upper": "upper", "lower": ["lower", "lower-seed6"]}
+    assert json.loads((run / "lower-seed6" / "config.json").read_text())["train"]["seed"] == 6
+    alone = []
+    for member in manifest["layers"]["lower"]:  # the same run with one member as its lower layer
+        one = tmp_path / member
+        shutil.copytree(run, one)
+        (one / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": member}}))
+        alone.append(Policy(one))
+    ensemble = Policy(run)
+    rng = np.random.default_rng(0)
+    for t in range(0, 41):
+        follower = rng.normal(0.0, 0.1, 9)
+        commands = [p.step(follower, t) for p in (ensemble, *alone)]
+        assert not np.allclose(commands[1], commands[2])  # two seeds, two lower layers
+        assert np.allclose(commands[0], (commands[1] + commands[2]) / 2, atol=1e-12)
+    # reused elsewhere (--lower-from), the ensemble comes along
+    other = tmp_path / "reused"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--upper-hidden", "4",
+                 "--lower-from", str(run), "--out", str(other), "--quiet"]) == 0
+    assert json.loads((other / "config.json").read_text())["layers"]["lower"] == ["lower", "lower-seed6"]
+    assert (other / "lower-seed6" / "last.pt").exists()

@@ -28,9 +28,9 @@ from ..data import load_dataset
 from ..data.preprocess import MODEL_PERIOD_S, decimate
 from ..io import atomic_path, write_json
 from ..models import ModelConfig, make_scheme
-from ..runtime.policy import Policy, upper_dirs
+from ..runtime.policy import Policy
 from ..training import TrainConfig
-from ..training.runs import train_layer
+from ..training.runs import layer_dirs, train_layer
 from .evaluate import condition_key, run_task, trial
 
 
@@ -108,7 +108,7 @@ def dagger(run: Path, gains: Gains, rounds: int = 3, rollouts: int = 4, epochs: 
     manifest = json.loads((run / "config.json").read_text())
     if manifest.get("kind") != "hierarchy":
         raise DaggerError(f"{run}: DAgger refines a hierarchy's upper layer; this is not a Proposed I or II run")
-    if len(members := upper_dirs(manifest)) > 1:
+    if len(members := layer_dirs(manifest, "upper")) > 1:
         raise DaggerError(f"{run}: its upper layer is an ensemble of {len(members)}; DAgger refines one "
                           "upper layer (train without --upper-ensemble)")
     upper_dir = run / "upper"

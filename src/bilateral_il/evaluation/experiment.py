@@ -31,8 +31,8 @@ from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions, hand_overrides
-from ..runtime.policy import upper_dirs
-from ..training.runs import HIERARCHIES, train_run, upper_layer_names, write_hierarchy_manifest
+from ..training.runs import (HIERARCHIES, layer_dirs, lower_layer_names, train_run, upper_layer_names,
+                             write_hierarchy_manifest)
 from .dagger import dagger
 from .evaluate import condition_key, evaluate
 from .select import select_upper
@@ -254,6 +254,7 @@ RECIPES = {
     "upper-select": Recipe(upper_candidates=4),
     "upper-e75": Recipe(upper_epoch_scale=0.75),
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
+    "lower-ens2": Recipe(train={"lower_ensemble": 2}),
 }
 
 SELECTION_TRIALS = 3
@@ -363,9 +364,9 @@ def _layers(run: Path) -> dict[str, Path]:
     return {"upper": run / "upper", "lower": run / "lower"} if (run / "lower").exists() else {"model": run}
 
 
-def _upper_members(run: Path) -> list[Path]:
-    """A hierarchy's upper layer folders: RUN/upper, and the other members of an ensemble."""
-    return [run / d for d in upper_dirs(json.loads((run / "config.json").read_text()))]
+def _members(run: Path, name: str) -> list[Path]:
+    """A hierarchy's upper or lower layer folders: RUN/upper or RUN/lower, and the other members of an ensemble."""
+    return [run / d for d in layer_dirs(json.loads((run / "config.json").read_text()), name)]
 
 
 def _selected_layer(run: Path) -> Path:
@@ -384,8 +385,8 @@ def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str,
     or "model") and those checkpoints."""
     layers = _layers(run)
     name = "upper" if on_upper else list(layers)[-1]
-    if name == "upper":  # an ensemble's members run at one epoch: one that each of them reached
-        histories = [_history(d) for d in _upper_members(run)]
+    if name != "model":  # an ensemble's members run at one epoch: one that each of them reached
+        histories = [_history(d) for d in _members(run, name)]
         last = min(h[-1]["epoch"] for h in histories)
         history = [h for h in histories[0] if h["epoch"] <= last]
     else:
@@ -399,7 +400,7 @@ def _train_seconds(run: Path) -> float:
     dagger_log = run / "upper" / "dagger" / "rounds.json"
     rollouts = sum(r["rollout_seconds"] for r in json.loads(dagger_log.read_text())["rounds"]) if dagger_log.exists() else 0
     layers = _layers(run)
-    layers = _upper_members(run) + [layers["lower"]] if "upper" in layers else list(layers.values())
+    layers = _members(run, "upper") + _members(run, "lower") if "upper" in layers else list(layers.values())
     selection = run / "selection.json"
     if selection.exists():
         rollouts += json.loads(selection.read_text())["seconds"]
@@ -411,7 +412,7 @@ def _epochs(run: Path) -> dict:
     """Per layer: epochs trained, planned, and whether the time budget ended the training."""
     out = {}
     for name, d in _layers(run).items():
-        ms = [json.loads((m / "metrics.json").read_text()) for m in (_upper_members(run) if name == "upper" else [d])]
+        ms = [json.loads((m / "metrics.json").read_text()) for m in (_members(run, name) if name != "model" else [d])]
         out[name] = {"trained": min(m.get("epochs_trained", m["epochs"]) for m in ms), "planned": ms[0]["epochs"],
                      "budget_stopped": any(m.get("budget_stopped", False) for m in ms)}  # an ensemble's least
     return out
@@ -428,7 +429,8 @@ def _trained(run: Path, settings: dict, hierarchy: bool, seed: int) -> bool:
     if hierarchy and not (run / "config.json").exists():  # killed before the manifest was written
         return False
     layers = {run / name: settings["upper_epochs"] for name in upper_layer_names(settings, seed)} | \
-        {run / "lower": settings["epochs"]} if hierarchy else {run: settings["epochs"]}
+        {run / name: settings["epochs"] for name in lower_layer_names(settings, seed)} if hierarchy else \
+        {run: settings["epochs"]}
     return all(_done(d, epochs) for d, epochs in layers.items())
 
 
@@ -487,17 +489,17 @@ class _TrainJob:
         if self.method.model not in HIERARCHIES:
             return 1
         return (self.settings.get("upper_ensemble") or 1) * recipe(self.recipe_name).upper_candidates + \
-            (0 if self.shares_lower() else 1)
+            (0 if self.shares_lower() else self.settings.get("lower_ensemble") or 1)
 
     def parts(self, seed: int) -> list[str | None]:
-        """What trains on a process of its own: a hierarchy's lower layer and each upper layer of its ensemble apart
+        """What trains on a process of its own: each lower and each upper layer of a hierarchy's ensembles apart
         (the layers learn independently, the paper's point), so that one run's layers use both cores; [None]: the
         whole job at once (a flat model, a reused or tuned run, one that selects, refines or shares layers)."""
         chosen = recipe(self.recipe_name)
         if self.method.model not in HIERARCHIES or self.reused or self.tune_dir is not None or self.shares_lower() \
                 or chosen.upper_candidates > 1 or chosen.dagger_rounds:
             return [None]
-        return ["lower", *upper_layer_names(self.settings, seed)]
+        return [*lower_layer_names(self.settings, seed), *upper_layer_names(self.settings, seed)]
 
     def summary(self, settings: dict) -> dict:
         return {"run_dir": str(self.run), "train_seconds": _train_seconds(self.run), "settings": settings,
@@ -526,12 +528,13 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
 
     data = job.data
     if part is not None:  # the manifest is written once every part is done (_train_on_processes)
-        lower = part == "lower"
+        lowers = lower_layer_names(settings, seed)
+        lower = part in lowers
         if not _done(run / part, settings["epochs" if lower else "upper_epochs"]):
             folder = job.lower_data if lower else data
             train_run(run, episodes(folder), m.model, m.scheme, settings, seed, str(folder), progress=progress,
                       layer="lower" if lower else "upper",
-                      member=None if lower else upper_layer_names(settings, seed).index(part))
+                      member=(lowers if lower else upper_layer_names(settings, seed)).index(part))
         return settings
     if job.tune_dir is not None:
         settings |= tuned_sizes(m, preset, episodes(data), job.tune_dir, seed, progress)
@@ -559,8 +562,9 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
 
 
 def _list_members(job: _TrainJob, settings: dict, seed: int) -> None:
-    """The manifest of a hierarchy run trained in parts, once every part is done: its upper layers by name."""
-    write_hierarchy_manifest(job.run, job.method.model, job.method.scheme, uppers=upper_layer_names(settings, seed))
+    """The manifest of a hierarchy run trained in parts, once every part is done: its layers by name."""
+    write_hierarchy_manifest(job.run, job.method.model, job.method.scheme, uppers=upper_layer_names(settings, seed),
+                             lowers=lower_layer_names(settings, seed))
 
 
 def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,

@@ -13,6 +13,7 @@ import torch
 
 from ..data.preprocess import MODEL_PERIOD_S, MinMaxNormaliser
 from ..models import BilateralModel, GoalSpec, ModelConfig
+from ..training.runs import layer_dirs
 
 
 class PolicyError(ValueError):
@@ -40,13 +41,6 @@ def load_layer(layer_dir: Path, checkpoint: int | None = None) -> tuple[Bilatera
     model.load_state_dict(state["model"])
     model.eval()
     return model, MinMaxNormaliser.load(layer_dir / "normaliser.json"), config
-
-
-def upper_dirs(manifest: dict) -> list[str]:
-    """A hierarchy's upper layer folders, relative to the run (RUN/config.json's layers.upper): one, or an
-    ensemble whose goals the policy averages (`bil train --upper-ensemble`; a departure from the paper)."""
-    upper = manifest.get("layers", {}).get("upper", "upper")
-    return [upper] if isinstance(upper, str) else list(upper)
 
 
 class _Layer:
@@ -92,16 +86,20 @@ class Policy:
         manifest = json.loads((run / "config.json").read_text())
         self.hierarchy = manifest.get("kind") == "hierarchy"
         self.uppers: list[_Layer] = []
+        more_lowers = []
         if self.hierarchy:
-            lower, norm, cfg = load_layer(run / "lower", checkpoint)
+            (lower, norm, cfg), *more_lowers = [load_layer(run / d, checkpoint)
+                                                for d in layer_dirs(manifest, "lower")]
             if drive_lower_with is None:
-                self.uppers = [_Layer(*load_layer(run / d, upper_checkpoint)[:2]) for d in upper_dirs(manifest)]
+                self.uppers = [_Layer(*load_layer(run / d, upper_checkpoint)[:2])
+                               for d in layer_dirs(manifest, "upper")]
             self.upper_period = {"prop1": 20, "prop2": 10}[manifest["model"]]
         else:
             lower, norm, cfg = load_layer(run, checkpoint)
             if drive_lower_with is not None:
                 raise PolicyError(f"{run}: --drive-lower-with needs a hierarchy's run (Proposed I or II), this is flat")
         self.lower = _Layer(lower, norm)
+        self.lowers = [self.lower] + [_Layer(m, nm) for m, nm, _ in more_lowers]  # an ensemble's: each on its own
         self._upper_channels = [c for _, c in self.uppers[0].model.scheme.targets] if self.uppers else []
         self.goal: GoalSpec | None = lower.config.goal
         if drive_lower_with is not None and np.shape(drive_lower_with)[1:] != (3 * lower.config.n_joints,):
@@ -116,55 +114,65 @@ class Policy:
     model_period_s = MODEL_PERIOD_S
 
     def reset(self) -> None:
-        self.lower.reset()
-        for upper in self.uppers:
-            upper.reset()
-        self._s = np.zeros(6 * self.n)  # normalised [F_t, L_t]; L_t is the previous prediction
+        for layer in self.lowers + self.uppers:
+            layer.reset()
+        # per lower layer, normalised [F_t, L_t], L_t its previous prediction
+        self._s = [np.zeros(6 * self.n) for _ in self.lowers]
         self._raw = np.zeros(6 * self.n)  # [F_t, 0] in SI
-        self._goal = None
+        self._goals: list[np.ndarray] | None = None  # per lower layer, in its units
         self._upper_predictions: list[np.ndarray | None] = [None] * len(self.uppers)
         self._started = False
+
+    @property
+    def _goal(self) -> np.ndarray | None:
+        """The goal in the (first) lower layer's units."""
+        return None if self._goals is None else self._goals[0]
 
     def _refresh_goal(self, t: int) -> None:
         """Every upper period: the upper layer (on its own step counter) or the given trajectory sets the goal."""
         period = self.goal.period
-        if t % period != 0 and self._goal is not None:
+        if t % period != 0 and self._goals is not None:
             return
         if self.trajectory is not None:  # experiment 3: goals from a recorded follower trajectory
             channels, offsets = self.goal.channels_and_offsets(self.n)
             T = len(self.trajectory)
             full = np.zeros((len(offsets), 6 * self.n))
             full[:, :3 * self.n] = [self.trajectory[min(t + o, T - 1)] for o in offsets]
-            self._goal = self.lower.norm.normalise(full)[:, channels].reshape(-1)
+            self._goals = [lower.norm.normalise(full)[:, channels].reshape(-1) for lower in self.lowers]
             return
         measured = self.uppers[0].t % self.upper_measure_every == 0  # on the upper layer's own step counter
-        goals = []
+        predictions = []
         for i, upper in enumerate(self.uppers):
             x = upper.norm.normalise(self._raw)  # the measured follower state F_t^res, in this upper's units
             y = self._upper_predictions[i] = upper.step(x, previous=None if measured else self._upper_predictions[i])
-            # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from the upper's units to the lower's (the
-            # layers may have been fit on different data)
-            goals.append(upper.norm.convert(y, self._upper_channels, self.lower.norm))
-        self._goal = np.mean(goals, axis=0)
+            predictions.append((upper, y))
+        # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from each upper's units to each lower's (the layers
+        # may have been fit on different data), averaged over the upper layers
+        self._goals = [np.mean([upper.norm.convert(y, self._upper_channels, lower.norm) for upper, y in predictions],
+                               axis=0) for lower in self.lowers]
 
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
-        """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI."""
+        """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI;
+        a lower-layer ensemble's commands averaged."""
         n3 = 3 * self.n
         self._raw[:n3] = follower_state
-        self._s[:n3] = self.lower.norm.normalise(self._raw)[:n3]
-        if not self._started:  # no prediction yet: the leader is where the follower is
-            self._s[n3:] = self.lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
-            self._started = True
         if self.goal is not None:
             self._refresh_goal(t)
-        y = self.lower.step(self._s, self._goal)
-        predicted = np.zeros(6 * self.n)
-        for j, (h, c) in enumerate(self.scheme.targets):
-            if h == 1:
-                predicted[c] = y[j]
-        if any(c >= n3 for _, c in self.scheme.targets):
-            self._s[n3:] = predicted[n3:]  # L̂_{t+1}: the FL2FL input at the next step
-        return self.lower.norm.denormalise(predicted)[n3:]
+        commands = []
+        for k, (lower, s) in enumerate(zip(self.lowers, self._s)):
+            s[:n3] = lower.norm.normalise(self._raw)[:n3]
+            if not self._started:  # no prediction yet: the leader is where the follower is
+                s[n3:] = lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
+            y = lower.step(s, None if self._goals is None else self._goals[k])
+            predicted = np.zeros(6 * self.n)
+            for j, (h, c) in enumerate(self.scheme.targets):
+                if h == 1:
+                    predicted[c] = y[j]
+            if any(c >= n3 for _, c in self.scheme.targets):
+                s[n3:] = predicted[n3:]  # L̂_{t+1}: the FL2FL input at the next step
+            commands.append(lower.norm.denormalise(predicted)[n3:])
+        self._started = True
+        return np.mean(commands, axis=0)
 
 
 class OraclePolicy:

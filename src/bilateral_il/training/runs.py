@@ -260,7 +260,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
     lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods,
     lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps,
-    upper_height_shifts_mm, upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble,
+    upper_height_shifts_mm, upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble, lower_ensemble,
     max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns
     each trained layer's metrics."""
     run = Path(run)
@@ -269,13 +269,13 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
     layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
                            bool(pick("upper_residual", False)))
-    uppers = upper_layer_names(settings, seed)
-    if member is not None and (layer != "upper" or not 0 <= member < len(uppers)):
-        raise RunError(f"member {member}: one of the upper layers 0 … {len(uppers) - 1}, with layer 'upper' "
-                       f"(got layer {layer!r})")
+    members = {"upper": upper_layer_names(settings, seed), "lower": lower_layer_names(settings, seed)}
+    if member is not None and (layer not in members or not 0 <= member < len(members[layer])):
+        raise RunError(f"member {member}: one of the layers 0 … {len(members.get(layer, [])) - 1} of an ensemble, "
+                       f"with layer 'upper' or 'lower' (got layer {layer!r})")
     want = ["model"] if "model" in layers else ([layer] if layer else ["upper", "lower"])
     if lower_from is not None:
-        copy_lower(Path(lower_from), run, model, force)
+        members["lower"] = copy_lower(Path(lower_from), run, model, force)
         want = [w for w in want if w != "lower"]
     results = {}
     for name in want:
@@ -300,10 +300,9 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                               "angle_weight": pick("angle_weight") or 1.0} | per_layer),
                           lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
-        # an upper-layer ensemble: its members differ only in their seed
-        members = uppers if name == "upper" else [name]
-        for k, folder in enumerate(members):
-            if member is not None and k != member:  # member implies layer "upper" (checked above)
+        # an ensemble: its members differ only in their seed
+        for k, folder in enumerate(members.get(name, [name])):
+            if member is not None and k != member:  # member implies layer "upper" or "lower" (checked above)
                 continue
             layer_dir = run if name == "model" else run / folder
             results[folder] = train_layer(layer_dir, episodes, model_cfg, replace(cfg, seed=seed + k), grid,
@@ -311,7 +310,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                                           max_train_seconds=pick("max_train_seconds"))
     if "model" not in layers and member is None:
         write_hierarchy_manifest(run, model, scheme, None if lower_from is None else str(lower_from),
-                                 uppers if "upper" in want else None)
+                                 members["upper"] if "upper" in want else None,
+                                 members["lower"] if "lower" in want or lower_from is not None else None)
     return results
 
 
@@ -321,31 +321,51 @@ def upper_layer_names(settings: dict, seed: int) -> list[str]:
     return ["upper"] + [f"upper-seed{seed + k}" for k in range(1, settings.get("upper_ensemble") or 1)]
 
 
+def lower_layer_names(settings: dict, seed: int) -> list[str]:
+    """The same for the lower layer and `lower_ensemble`: "lower", "lower-seed<S>", …; the policy averages their
+    commands."""
+    return ["lower"] + [f"lower-seed{seed + k}" for k in range(1, settings.get("lower_ensemble") or 1)]
+
+
+def layer_dirs(manifest: dict, name: str) -> list[str]:
+    """A hierarchy's upper or lower layer folders, relative to the run (RUN/config.json's layers.<name>): one, or
+    an ensemble whose outputs the policy averages (`upper_ensemble`, `lower_ensemble`; departures from the
+    paper)."""
+    folders = manifest.get("layers", {}).get(name, name)
+    return [folders] if isinstance(folders, str) else list(folders)
+
+
 def write_hierarchy_manifest(run: Path, model: str, scheme: str, lower_from: str | None = None,
-                             uppers: list[str] | None = None) -> None:
-    """`uppers`: the upper layer folders (None: those the manifest names already, or "upper")."""
+                             uppers: list[str] | None = None, lowers: list[str] | None = None) -> None:
+    """`uppers`, `lowers`: the upper and lower layer folders (None: those the manifest names already, or "upper"
+    and "lower")."""
     manifest_path = run / "config.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    upper = manifest.get("layers", {}).get("upper", "upper") if uppers is None else \
-        uppers[0] if len(uppers) == 1 else uppers
-    manifest.update({"kind": "hierarchy", "model": model, "scheme": scheme, "layers": {"upper": upper, "lower": "lower"},
+    named = lambda name, folders: manifest.get("layers", {}).get(name, name) if folders is None else \
+        folders[0] if len(folders) == 1 else folders  # noqa: E731
+    manifest.update({"kind": "hierarchy", "model": model, "scheme": scheme,
+                     "layers": {"upper": named("upper", uppers), "lower": named("lower", lowers)},
                      "written": time.strftime("%Y-%m-%dT%H:%M:%S")})
     if lower_from:
         manifest["lower_from"] = lower_from
     write_json(manifest_path, manifest)
 
 
-def copy_lower(src_run: Path, dst_run: Path, model: str, force: bool) -> None:
-    """Reuse a trained lower layer (paper experiment 3): copy SRC/lower into DST/lower."""
+def copy_lower(src_run: Path, dst_run: Path, model: str, force: bool) -> list[str]:
+    """Reuse a trained lower layer (paper experiment 3): copy SRC/lower (and the other members of an ensemble)
+    into DST; returns the folders' names."""
     src = Path(src_run) / "lower"
     if not (src / "metrics.json").exists():
         raise RunError(f"--lower-from {src_run}: no trained lower layer in {src}")
     manifest = json.loads((Path(src_run) / "config.json").read_text())
     if manifest.get("model") != model:
         raise RunError(f"--lower-from {src_run}: its lower layer belongs to {manifest.get('model')}, not {model}")
-    dst = Path(dst_run) / "lower"
-    if dst.exists():
-        if not force:
-            raise RunError(f"{dst} exists; pass --force to replace it")
-        shutil.rmtree(dst)
-    shutil.copytree(src, dst)
+    folders = layer_dirs(manifest, "lower")
+    for folder in folders:
+        dst = Path(dst_run) / folder
+        if dst.exists():
+            if not force:
+                raise RunError(f"{dst} exists; pass --force to replace it")
+            shutil.rmtree(dst)
+        shutil.copytree(Path(src_run) / folder, dst)
+    return folders
