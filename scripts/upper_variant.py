@@ -20,7 +20,7 @@ import torch
 
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, recipe, recipe_settings
-from bilateral_il.training.runs import train_run, upper_layer_names, write_hierarchy_manifest
+from bilateral_il.training.runs import layer_names, train_run, write_hierarchy_manifest
 
 
 def main() -> None:
@@ -44,7 +44,7 @@ def main() -> None:
     settings = recipe_settings(method, experiment, preset, recipe(recipe_name)) | {"max_train_seconds": None} | \
         args.overrides
     data = json.loads((src / "upper" / "config.json").read_text())["data"]
-    names = upper_layer_names(settings, request["seed"])
+    names = layer_names(settings, request["seed"], "upper")
     members = range(len(names)) if args.members is None else [int(k) for k in args.members.split(",")]
     if not (args.dst / "lower").exists():
         staging = args.dst / f"lower.copying-{os.getpid()}"  # two processes may start at once

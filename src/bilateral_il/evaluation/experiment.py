@@ -31,8 +31,7 @@ from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions, hand_overrides
-from ..training.runs import (HIERARCHIES, layer_dirs, lower_layer_names, train_run, upper_layer_names,
-                             write_hierarchy_manifest)
+from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
 from .evaluate import condition_key, evaluate
 from .select import select_upper
@@ -428,8 +427,8 @@ def _done(layer: Path, epochs: int) -> bool:
 def _trained(run: Path, settings: dict, hierarchy: bool, seed: int) -> bool:
     if hierarchy and not (run / "config.json").exists():  # killed before the manifest was written
         return False
-    layers = {run / name: settings["upper_epochs"] for name in upper_layer_names(settings, seed)} | \
-        {run / name: settings["epochs"] for name in lower_layer_names(settings, seed)} if hierarchy else \
+    layers = {run / name: settings["upper_epochs"] for name in layer_names(settings, seed, "upper")} | \
+        {run / name: settings["epochs"] for name in layer_names(settings, seed, "lower")} if hierarchy else \
         {run: settings["epochs"]}
     return all(_done(d, epochs) for d, epochs in layers.items())
 
@@ -499,7 +498,7 @@ class _TrainJob:
         if self.method.model not in HIERARCHIES or self.reused or self.tune_dir is not None or self.shares_lower() \
                 or chosen.upper_candidates > 1 or chosen.dagger_rounds:
             return [None]
-        return [*lower_layer_names(self.settings, seed), *upper_layer_names(self.settings, seed)]
+        return [*layer_names(self.settings, seed, "lower"), *layer_names(self.settings, seed, "upper")]
 
     def summary(self, settings: dict) -> dict:
         return {"run_dir": str(self.run), "train_seconds": _train_seconds(self.run), "settings": settings,
@@ -528,13 +527,13 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
 
     data = job.data
     if part is not None:  # the manifest is written once every part is done (_train_on_processes)
-        lowers = lower_layer_names(settings, seed)
+        lowers = layer_names(settings, seed, "lower")
         lower = part in lowers
         if not _done(run / part, settings["epochs" if lower else "upper_epochs"]):
             folder = job.lower_data if lower else data
             train_run(run, episodes(folder), m.model, m.scheme, settings, seed, str(folder), progress=progress,
                       layer="lower" if lower else "upper",
-                      member=(lowers if lower else upper_layer_names(settings, seed)).index(part))
+                      member=(lowers if lower else layer_names(settings, seed, "upper")).index(part))
         return settings
     if job.tune_dir is not None:
         settings |= tuned_sizes(m, preset, episodes(data), job.tune_dir, seed, progress)
@@ -563,8 +562,8 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
 
 def _list_members(job: _TrainJob, settings: dict, seed: int) -> None:
     """The manifest of a hierarchy run trained in parts, once every part is done: its layers by name."""
-    write_hierarchy_manifest(job.run, job.method.model, job.method.scheme, uppers=upper_layer_names(settings, seed),
-                             lowers=lower_layer_names(settings, seed))
+    write_hierarchy_manifest(job.run, job.method.model, job.method.scheme,
+                             uppers=layer_names(settings, seed, "upper"), lowers=layer_names(settings, seed, "lower"))
 
 
 def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,

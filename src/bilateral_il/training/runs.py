@@ -254,8 +254,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
               data_source: str = "", force: bool = False, progress: bool = True, layer: str | None = None,
               lower_from: Path | None = None, stop_after_epoch: int | None = None, member: int | None = None) -> dict:
     """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
-    (or one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper", only the
-    k-th layer of the upper ensemble, and the caller writes the manifest once every member is trained). `settings`
+    (or one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or
+    "lower", only the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings`
     holds the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
     upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
     lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods,
@@ -269,7 +269,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
     layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
                            bool(pick("upper_residual", False)))
-    members = {"upper": upper_layer_names(settings, seed), "lower": lower_layer_names(settings, seed)}
+    members = {name: layer_names(settings, seed, name) for name in ("upper", "lower")}
     if member is not None and (layer not in members or not 0 <= member < len(members[layer])):
         raise RunError(f"member {member}: one of the layers 0 … {len(members.get(layer, [])) - 1} of an ensemble, "
                        f"with layer 'upper' or 'lower' (got layer {layer!r})")
@@ -315,16 +315,11 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     return results
 
 
-def upper_layer_names(settings: dict, seed: int) -> list[str]:
-    """A hierarchy's upper layer folders: "upper", and with `upper_ensemble` K > 1 (a departure from the paper)
-    K − 1 more trained alike at seeds seed + 1 … seed + K − 1, "upper-seed<S>"; the policy averages their goals."""
-    return ["upper"] + [f"upper-seed{seed + k}" for k in range(1, settings.get("upper_ensemble") or 1)]
-
-
-def lower_layer_names(settings: dict, seed: int) -> list[str]:
-    """The same for the lower layer and `lower_ensemble`: "lower", "lower-seed<S>", …; the policy averages their
-    commands."""
-    return ["lower"] + [f"lower-seed{seed + k}" for k in range(1, settings.get("lower_ensemble") or 1)]
+def layer_names(settings: dict, seed: int, name: str) -> list[str]:
+    """A hierarchy's upper or lower layer folders: "upper" or "lower", and with `upper_ensemble` or
+    `lower_ensemble` K > 1 (departures from the paper) K − 1 more trained alike at seeds seed + 1 … seed + K − 1,
+    "<name>-seed<S>"; the policy averages their goals or commands."""
+    return [name] + [f"{name}-seed{seed + k}" for k in range(1, settings.get(f"{name}_ensemble") or 1)]
 
 
 def layer_dirs(manifest: dict, name: str) -> list[str]:
