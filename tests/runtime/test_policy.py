@@ -78,6 +78,18 @@ def test_eval_can_select_checkpoints_of_the_upper_layer(prop1_run, tmp_path):
                  checkpoints_of="upper")
 
 
+def _each_member_alone(run, name, tmp_path):
+    """Policies of copies of the run, each with one member of its `name` ensemble as that layer."""
+    manifest = json.loads((run / "config.json").read_text())
+    alone = []
+    for member in manifest["layers"][name]:
+        one = tmp_path / member
+        shutil.copytree(run, one)
+        (one / "config.json").write_text(json.dumps(manifest | {"layers": manifest["layers"] | {name: member}}))
+        alone.append(Policy(one))
+    return alone
+
+
 def test_an_upper_ensemble_averages_its_members_goals(small_write_dataset, tmp_path):
     run = tmp_path / "ens"
     assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
@@ -85,12 +97,7 @@ def test_an_upper_ensemble_averages_its_members_goals(small_write_dataset, tmp_p
     manifest = json.loads((run / "config.json").read_text())
     assert manifest["layers"]["upper"] == ["upper", "upper-seed6"]
     assert json.loads((run / "upper-seed6" / "config.json").read_text())["train"]["seed"] == 6
-    alone = []
-    for member in manifest["layers"]["upper"]:  # the same run with one member as its upper layer
-        one = tmp_path / member
-        shutil.copytree(run, one)
-        (one / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": member, "lower": "lower"}}))
-        alone.append(Policy(one))
+    alone = _each_member_alone(run, "upper", tmp_path)
     ensemble = Policy(run)
     rng = np.random.default_rng(0)
     for t in range(0, 61):
@@ -109,12 +116,7 @@ def test_a_lower_ensemble_averages_its_members_commands(small_write_dataset, tmp
     manifest = json.loads((run / "config.json").read_text())
     assert manifest["layers"] == {"upper": "upper", "lower": ["lower", "lower-seed6"]}
     assert json.loads((run / "lower-seed6" / "config.json").read_text())["train"]["seed"] == 6
-    alone = []
-    for member in manifest["layers"]["lower"]:  # the same run with one member as its lower layer
-        one = tmp_path / member
-        shutil.copytree(run, one)
-        (one / "config.json").write_text(json.dumps(manifest | {"layers": {"upper": "upper", "lower": member}}))
-        alone.append(Policy(one))
+    alone = _each_member_alone(run, "lower", tmp_path)
     ensemble = Policy(run)
     rng = np.random.default_rng(0)
     for t in range(0, 41):
