@@ -108,6 +108,7 @@ def test_recipes_combine():
     ensemble = recipe("upper-ens4+upper-e75+lower-noise")
     assert ensemble.train == {"upper_ensemble": 4, "lower_input_noise": 0.2} and ensemble.upper_epoch_scale == 0.75
     assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
+    assert recipe("upper-ens8+upper-e75").train == {"upper_ensemble": 8}
     angles = recipe(FOUND_RECIPE + "+upper-angle-noise").train  # the later recipe's settings win
     assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
     descent = recipe("upper-shift+upper-shift-descent")
@@ -117,7 +118,7 @@ def test_recipes_combine():
     assert recipe("upper-shift+upper-shift-plane").train["upper_height_shift_plane_mm"] == 10.0
     with pytest.raises(ExperimentError, match="add upper-shift"):
         recipe("upper-shift-plane")
-    for clash in ("upper-ens4+upper-select", "dagger+upper-ens4"):
+    for clash in ("upper-ens4+upper-select", "dagger+upper-ens4", "upper-ens8+upper-select"):
         with pytest.raises(ExperimentError, match="does not combine"):
             recipe(clash)
 
