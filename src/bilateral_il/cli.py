@@ -902,7 +902,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "slow-landing (the first descent at 12.5 mm/s, not 25), upper-shift-plane (with upper-shift: the "
                          "shifted sequences also moved up to 10 mm along the paper), "
                          "upper-e200, upper-e75 (75 %% of the preset's upper "
-                         "epochs), upper-ens4 (4 upper layers, their goals averaged), upper-ens8 (8 of them), lower-ens2 (2 lower layers, their "
+                         "epochs), upper-e50 (50 %%), upper-ens4 (4 upper layers, their goals averaged), upper-ens8 (8 of them), lower-ens2 (2 lower layers, their "
                          "commands averaged), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "

@@ -108,7 +108,8 @@ def test_recipes_combine():
     ensemble = recipe("upper-ens4+upper-e75+lower-noise")
     assert ensemble.train == {"upper_ensemble": 4, "lower_input_noise": 0.2} and ensemble.upper_epoch_scale == 0.75
     assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
-    assert recipe("upper-ens8+upper-e75").train == {"upper_ensemble": 8}
+    assert recipe("upper-ens8+upper-e50").train == {"upper_ensemble": 8}
+    assert recipe("upper-ens8+upper-e50").upper_epoch_scale == 0.5
     angles = recipe(FOUND_RECIPE + "+upper-angle-noise").train  # the later recipe's settings win
     assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
     descent = recipe("upper-shift+upper-shift-descent")

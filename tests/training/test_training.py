@@ -93,6 +93,21 @@ def test_resume_after_a_stop_gives_the_same_weights(tmp_path):
     assert (tmp_path / "b/loss.png").exists() and (tmp_path / "b/losses.csv").read_text().count("\n") == 7
 
 
+def test_an_epoch_checkpoint_is_the_run_of_that_many_epochs(tmp_path):
+    """Adam at a constant rate and per-epoch draws: a longer run's epoch-E checkpoint holds the weights an E-epoch
+    run trains (what lets `bil eval --upper-checkpoint` stand in for a recipe of fewer upper epochs)."""
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    settings = dict(ar=1, checkpoint_every=2, batch_size=8, chunk=5, input_noise=0.2)
+    train_layer(tmp_path / "long", eps, mc, TrainConfig(epochs=6, **settings), progress=False)
+    train_layer(tmp_path / "short", eps, mc, TrainConfig(epochs=4, **settings), progress=False)
+    a = torch.load(tmp_path / "long/checkpoints/epoch-000004.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "short/last.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    c = torch.load(tmp_path / "long/last.pt", weights_only=False)["model"]
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
 def test_a_run_with_other_settings_is_not_resumed(tmp_path):
     eps = _episodes()
     mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})

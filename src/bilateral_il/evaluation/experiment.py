@@ -252,6 +252,7 @@ RECIPES = {
     "upper-e200": Recipe(train={"upper_epochs": 200}),
     "upper-select": Recipe(upper_candidates=4),
     "upper-e75": Recipe(upper_epoch_scale=0.75),
+    "upper-e50": Recipe(upper_epoch_scale=0.5),
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
     # instead of upper-ens4: eight upper layers, as one seed's four can all hold the goal under the paper alike
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
