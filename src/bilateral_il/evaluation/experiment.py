@@ -254,7 +254,7 @@ RECIPES = {
     "upper-e75": Recipe(upper_epoch_scale=0.75),
     "upper-e50": Recipe(upper_epoch_scale=0.5),
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
-    # instead of upper-ens4: eight upper layers, as one seed's four can all hold the goal under the paper alike
+    # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
     "lower-ens2": Recipe(train={"lower_ensemble": 2}),
 }
@@ -296,8 +296,8 @@ def recipe(name: str) -> Recipe:
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
                      upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
     if (out.train.get("upper_ensemble") or 1) > 1 and (out.upper_candidates > 1 or out.dagger_rounds):
-        raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4, upper-ens8) does not combine with "
-                              "upper-select or dagger, which choose or refine one upper layer")
+        raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4, upper-ens8) does not "
+                              "combine with upper-select or dagger, which choose or refine one upper layer")
     if out.train.get("upper_height_shift_plane_mm") and not out.train.get("upper_height_shifts_mm"):
         raise ExperimentError(f"--recipes {name!r}: upper-shift-plane moves upper-shift's sequences; add upper-shift")
     if out.train.get("upper_height_shift_descent") and not out.train.get("upper_height_shifts_mm"):
