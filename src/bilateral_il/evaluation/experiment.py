@@ -427,12 +427,15 @@ def _done(layer: Path, epochs: int) -> bool:
     return metrics["epochs"] >= epochs or metrics.get("budget_stopped", False)  # more: DAgger fine-tuned it
 
 
+_EPOCHS_OF = {"upper": "upper_epochs", "lower": "epochs"}
+"""The setting that holds a hierarchy layer's epochs."""
+
+
 def _trained(run: Path, settings: dict, hierarchy: bool, seed: int) -> bool:
     if hierarchy and not (run / "config.json").exists():  # killed before the manifest was written
         return False
-    layers = {run / name: settings["upper_epochs"] for name in layer_names(settings, seed, "upper")} | \
-        {run / name: settings["epochs"] for name in layer_names(settings, seed, "lower")} if hierarchy else \
-        {run: settings["epochs"]}
+    layers = {run / name: settings[_EPOCHS_OF[layer]] for layer in _EPOCHS_OF
+              for name in layer_names(settings, seed, layer)} if hierarchy else {run: settings["epochs"]}
     return all(_done(d, epochs) for d, epochs in layers.items())
 
 
@@ -530,13 +533,11 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
 
     data = job.data
     if part is not None:  # the manifest is written once every part is done (_train_on_processes)
-        lowers = layer_names(settings, seed, "lower")
-        lower = part in lowers
-        if not _done(run / part, settings["epochs" if lower else "upper_epochs"]):
-            folder = job.lower_data if lower else data
+        layer = "lower" if part in layer_names(settings, seed, "lower") else "upper"
+        if not _done(run / part, settings[_EPOCHS_OF[layer]]):
+            folder = job.lower_data if layer == "lower" else data
             train_run(run, episodes(folder), m.model, m.scheme, settings, seed, str(folder), progress=progress,
-                      layer="lower" if lower else "upper",
-                      member=(lowers if lower else layer_names(settings, seed, "upper")).index(part))
+                      layer=layer, member=layer_names(settings, seed, layer).index(part))
         return settings
     if job.tune_dir is not None:
         settings |= tuned_sizes(m, preset, episodes(data), job.tune_dir, seed, progress)

@@ -253,16 +253,16 @@ SIZE_KEYS = tuple(dict.fromkeys(k for sizes in DEFAULT_SIZES.values() for k in s
 def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, settings: dict, seed: int = 0,
               data_source: str = "", force: bool = False, progress: bool = True, layer: str | None = None,
               lower_from: Path | None = None, stop_after_epoch: int | None = None, member: int | None = None) -> dict:
-    """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers
-    (or one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or
-    "lower", only the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings`
-    holds the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
-    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight,
-    lower_angle_weight, upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods,
-    lower_input_noise, upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps,
-    upper_height_shifts_mm, upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble, lower_ensemble,
-    max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns
-    each trained layer's metrics."""
+    """Train what `bil train` trains into the run folder: one flat model, or a hierarchy's upper and lower layers (or
+    one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or "lower", only
+    the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings` holds
+    the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
+    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight,
+    upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
+    upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
+    upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble, lower_ensemble, max_train_seconds (per
+    layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's
+    metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
