@@ -122,6 +122,10 @@ def test_recipes_combine():
     for clash in ("upper-ens4+upper-select", "dagger+upper-ens4", "upper-ens8+upper-select"):
         with pytest.raises(ExperimentError, match="does not combine"):
             recipe(clash)
+    assert recipe("lower-ens3+upper-ens8").train == {"lower_ensemble": 3, "upper_ensemble": 8}
+    for clash, layers in (("upper-ens4+upper-ens8", "upper"), ("lower-ens2+upper-ens4+lower-ens3", "lower")):
+        with pytest.raises(ExperimentError, match=f"both set the number of {layers} layers"):
+            recipe(clash)
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):

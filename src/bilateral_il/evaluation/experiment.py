@@ -257,6 +257,8 @@ RECIPES = {
     # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
     "lower-ens2": Recipe(train={"lower_ensemble": 2}),
+    # instead of lower-ens2: three lower layers, as a seed's two can both draw letters too large at a held-out height
+    "lower-ens3": Recipe(train={"lower_ensemble": 3}),
 }
 
 SELECTION_TRIALS = 3
@@ -295,6 +297,11 @@ def recipe(name: str) -> Recipe:
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
                      upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
+    for size in ("upper_ensemble", "lower_ensemble"):
+        sizes = [p for p in parts if size in RECIPES[p].train]
+        if len(set(sizes)) > 1:
+            raise ExperimentError(f"--recipes {name!r}: {sizes[0]} and {sizes[1]} both set the number of "
+                                  f"{size.split('_')[0]} layers; keep one")
     if (out.train.get("upper_ensemble") or 1) > 1 and (out.upper_candidates > 1 or out.dagger_rounds):
         raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4, upper-ens8) does not "
                               "combine with upper-select or dagger, which choose or refine one upper layer")
