@@ -72,17 +72,18 @@ def test_per_layer_options_reach_only_their_layer(data, tmp_path, capsys):
     assert main(["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
                  "--lower-angle-weight", "10", "--upper-input-noise", "0.2", "--upper-batch-size", "8",
                  "--lower-input-noise", "0.05", "--upper-height-shifts-mm=-12,12", "--upper-height-shift-descent",
-                 "--upper-height-shift-plane-mm", "10", "--lower-goal-dip-mm", "8", "--out", str(run), "--quiet"]) == 0
+                 "--upper-height-shift-plane-mm", "10", "--lower-goal-dip-mm", "8", "--lower-height-shifts-mm=-6,6",
+                 "--out", str(run), "--quiet"]) == 0
     capsys.readouterr()
     upper, lower = (json.loads((run / layer / "config.json").read_text())["train"] for layer in ("upper", "lower"))
     assert (upper["angle_weight"], upper["input_noise"], upper["batch_size"]) == (1.0, 0.2, 8)
     assert (lower["angle_weight"], lower["input_noise"], lower["batch_size"]) == (10.0, 0.05, 16)
-    assert (upper["height_shifts_mm"], lower["height_shifts_mm"]) == ([-12.0, 12.0], [])
+    assert (upper["height_shifts_mm"], lower["height_shifts_mm"]) == ([-12.0, 12.0], [-6.0, 6.0])
     assert (upper["height_shift_descent"], lower["height_shift_descent"]) == (True, False)
     assert (upper["height_shift_plane_mm"], lower["height_shift_plane_mm"]) == (10.0, 0.0)
     assert (upper["goal_dip_mm"], lower["goal_dip_mm"]) == (0.0, 8.0)
     sequences = {layer: json.loads((run / layer / "metrics.json").read_text())["train_sequences"] for layer in ("upper", "lower")}
-    assert sequences["upper"] == 3 * sequences["lower"]  # each sequence and its two shifted copies
+    assert sequences["upper"] == sequences["lower"]  # each sequence and its two shifted copies, in each layer
 
 
 def test_upper_goal_error_script(data, tmp_path):

@@ -272,7 +272,8 @@ TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size",
                  "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
                  "lower_goal_landing_dip_periods", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
                  "upper_torque_noise", "upper_time_warps", "upper_height_shifts_mm", "upper_height_shift_descent",
-                 "upper_height_shift_plane_mm", "upper_ensemble", "lower_ensemble", *TRAIN_SIZE_FLAGS)
+                 "upper_height_shift_plane_mm", "lower_height_shifts_mm", "upper_ensemble", "lower_ensemble",
+                 *TRAIN_SIZE_FLAGS)
 
 
 def _rates(text: str) -> list[float]:
@@ -725,6 +726,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --upper-height-shifts-mm: each shifted sequence also moves along the paper by x and y "
                          "drawn uniformly within +-MM, so that the upper layer reads the height alike wherever the "
                          "pen is (default 0)")
+    tr.add_argument("--lower-height-shifts-mm", type=_heights_mm, default=None, metavar="MM,MM,...",
+                    help="deviation from the paper (option): also train a hierarchy's lower layer on each training "
+                         "sequence with both arms' tips moved up by these heights (e.g. -6,6), the whole sequence "
+                         "moved, velocities and torques as recorded, so that it writes between the trained heights "
+                         "as at them (default none)")
     tr.add_argument("--upper-ensemble", type=int, default=None, metavar="K",
                     help="deviation from the paper (option): train K upper layers of a hierarchy alike at seeds "
                          "SEED ... SEED+K-1 (RUN/upper, RUN/upper-seed<S>); the policy averages their goals "

@@ -246,6 +246,8 @@ RECIPES = {
     "upper-shift-fine": Recipe(train={"upper_height_shifts_mm": [-12.0, -6.0, 6.0, 12.0]}),
     # with upper-shift: the shifted sequences also moved along the paper, up to 10 mm in x and y
     "upper-shift-plane": Recipe(train={"upper_height_shift_plane_mm": 10.0}),
+    # the lower layer on its sequences moved 6 mm up and down too, so that it writes between the trained heights
+    "lower-shift": Recipe(train={"lower_height_shifts_mm": [-6.0, 6.0]}),
     "long-rest": Recipe(rest_s=2.5),
     # the first landing at half the speed: the upper layer's goal, 0.4 s ahead, then dips half as far into the paper
     "slow-landing": Recipe(first_descent_mm_s=12.5),

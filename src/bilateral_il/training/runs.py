@@ -260,8 +260,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight,
     upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
     upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
-    upper_height_shift_descent, upper_height_shift_plane_mm, upper_ensemble, lower_ensemble, max_train_seconds (per
-    layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's
+    upper_height_shift_descent, upper_height_shift_plane_mm, lower_height_shifts_mm, upper_ensemble, lower_ensemble,
+    max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's
     metrics."""
     run = Path(run)
     pick = settings.get
@@ -295,6 +295,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
             "lower": {"goal_noise": pick("goal_noise") or 0.0, "input_noise": pick("lower_input_noise") or 0.0,
                       "goal_dip_mm": pick("lower_goal_dip_mm") or 0.0,
                       "goal_landing_dip_periods": pick("lower_goal_landing_dip_periods") or 0,
+                      "height_shifts_mm": tuple(pick("lower_height_shifts_mm") or ()),
                       "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})
         cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16,
                               "angle_weight": pick("angle_weight") or 1.0} | per_layer),
