@@ -814,8 +814,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         results[job.key].update(evaluated[job.key])
 
     stage()  # report
+    overrides = {"trials": trials, "train-budget-s": train_budget_s, "epochs": epochs, "letters": letters}
     summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
-               "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {_cpus()} CPU cores",
+               "command": _command(request, overrides), "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {_cpus()} CPU cores",
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
@@ -827,6 +828,18 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         tmp.write_text(report_markdown(summary))
     bar.close()
     return summary
+
+
+def _command(request: dict, overrides: dict) -> str:
+    """The `bil experiment` command line that asks for this request (the folder and --jobs aside)."""
+    words = ["bil experiment", request["experiment"], "--preset", str(request["preset"]), "--seed", str(request["seed"])]
+    words += ["--gains", request["gains"]] if request["gains"] != "sim" else []
+    words += ["--tune"] if request["tune"] else []
+    words += ["--methods", ",".join(request["methods"])] if request["methods"] else []
+    words += ["--recipes", ",".join(request["recipes"])] if request["recipes"] is not None else []
+    words += ["--lower-from", request["lower_from"]] if request["lower_from"] else []
+    words += [w for flag, v in overrides.items() if v is not None for w in (f"--{flag}", f"{v:g}")]
+    return " ".join(words)
 
 
 def _cpus() -> int:
@@ -953,7 +966,7 @@ def report_markdown(s: dict) -> str:
     cols = sorted(trained + held, key=float, reverse=True)
     unit = "mm" if s["conditions"]["key"] == "paper_height_mm" else "deg"
     lines = [f"# {s['experiment']} ({s['preset']} preset)", "",
-             f"`bil experiment {s['experiment']} --preset {s['preset']} --seed {s['seed']}` on {s['date']}, "
+             f"`{s['command']}` on {s['date']}, "
              f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min of wall time in all ({_stage_minutes(s)}).", "",
              "## Success rate per condition", "",
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({s['preset_settings']['trials']} "
