@@ -209,7 +209,8 @@ def test_epochs_and_letters_override_the_presets(tmp_path):
     settings = json.loads((out / "experiment.json").read_text())["preset_settings"]
     assert settings["epochs"] == 3 and settings["letters"] == 2 and TINY.letters == 1
     assert load_dataset(out / "data")[0].meta["repetitions"] == 2  # two B's per demonstration
-    command = "bil experiment write-b --preset custom --seed 1 --methods lstm-f2fl-ar1 --recipes paper --epochs 3 --letters 2"
+    command = ("bil experiment write-b --preset custom --seed 1 --methods lstm-f2fl-ar1 --recipes paper --epochs 3 "
+               "--letters 2")
     assert results["command"] == command and f"`{command}` on " in (out / "report.md").read_text()
 
 

@@ -816,7 +816,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     stage()  # report
     overrides = {"trials": trials, "train-budget-s": train_budget_s, "epochs": epochs, "letters": letters}
     summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
-               "command": _command(request, overrides), "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {_cpus()} CPU cores",
+               "command": _command(request, overrides), "date": time.strftime("%Y-%m-%d"),
+               "machine": f"{platform.machine()}, {_cpus()} CPU cores",
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
@@ -832,7 +833,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
 
 def _command(request: dict, overrides: dict) -> str:
     """The `bil experiment` command line that asks for this request (the folder and --jobs aside)."""
-    words = ["bil experiment", request["experiment"], "--preset", str(request["preset"]), "--seed", str(request["seed"])]
+    words = ["bil experiment", request["experiment"], "--preset", str(request["preset"]),
+             "--seed", str(request["seed"])]
     words += ["--gains", request["gains"]] if request["gains"] != "sim" else []
     words += ["--tune"] if request["tune"] else []
     words += ["--methods", ",".join(request["methods"])] if request["methods"] else []
