@@ -910,7 +910,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "upper-e200, upper-e75 (75 %% of the preset's upper "
                          "epochs), upper-e50 (50 %%), upper-ens4 (4 upper layers, their goals averaged), "
                          "upper-ens8 (8 of them), lower-ens2 (2 lower layers, their "
-                         "commands averaged), upper-select (4 upper "
+                         "commands averaged), lower-ens3 (3 of them), lower-shift (the lower layer also on its "
+                         "sequences moved 6 mm up and down), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
                          "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
