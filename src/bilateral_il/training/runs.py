@@ -261,8 +261,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
     upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
     upper_height_shift_descent, upper_height_shift_plane_mm, lower_height_shifts_mm, upper_ensemble, lower_ensemble,
-    max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns each trained layer's
-    metrics."""
+    max_train_seconds (per layer and member), hidden, …, upper_hidden); absent ones take their defaults. Returns each
+    trained layer's metrics."""
     run = Path(run)
     pick = settings.get
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
