@@ -401,7 +401,7 @@ def cmd_eval(args) -> int:
     try:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
                           not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint,
-                          upper_measure_every=args.upper_measure_every)
+                          upper_measure_every=args.upper_measure_every, goal_floor_mm=args.goal_floor_mm)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -786,6 +786,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="deviation from the paper (option): a hierarchy's upper layer reads the measured follower "
                          "state only at every N-th refresh and its own last prediction otherwise (default 1: always "
                          "measured, as in the paper)")
+    ev.add_argument("--goal-floor-mm", type=float, default=None, metavar="MM",
+                    help="deviation from the paper (option, Proposed I writing): while the follower's estimated tip "
+                         "force says the pen touches, keep the lower layer's goal at most MM under the tip, as in "
+                         "the demonstrations (default: the goal as the upper layer sets it, as in the paper)")
     ev.add_argument("--checkpoints", type=lambda s: [int(x) for x in s.split(",")], default=None,
                     help="several epochs: the share that succeed per condition, as the paper's tables")
     ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower state drives a hierarchy's "
@@ -913,7 +917,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "commands averaged), lower-ens3 (3 of them), lower-shift (the lower layer also on its "
                          "sequences moved 6 mm up and down), upper-select (4 upper "
                          "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
-                         "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), or "
+                         "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), goal-floor (run "
+                         "time: the goal at most 0.5 mm under the touching pen), or "
                          "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
     ex.add_argument("--jobs", type=_positive_int, default=2,
                     help="train and evaluate this many runs or layers at once (a hierarchy's lower layer and "

@@ -94,6 +94,8 @@ def test_recipes_combine():
     run_time = recipe("measure-every-5+hold")
     assert run_time.run_time_only and run_time.upper_measure_every == 5 and not run_time.interpolate
     assert not recipe("upper-noise+measure-every-5").run_time_only
+    floor = recipe("lower-aw+goal-floor")
+    assert floor.goal_floor_mm == 0.5 and recipe("goal-floor").run_time_only and recipe("paper").goal_floor_mm is None
     lower = recipe("lower-x4+lower-aw")
     assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
     assert not lower.run_time_only and not recipe("dagger").run_time_only

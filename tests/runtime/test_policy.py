@@ -66,6 +66,38 @@ def test_a_recorded_trajectory_drives_a_proposed_i_lower_layer(prop1_run):
         Policy(prop1_run, upper_measure_every=0)
 
 
+def test_a_goal_floor_lifts_a_goal_under_the_touching_tip(prop1_run):
+    from bilateral_il.sim import forward, inverse, jacobian
+
+    q = inverse(np.array([0.19, 0.01, 0.060]))  # the follower's tip on paper at 60 mm
+    goal_q = inverse(np.array([0.192, 0.012, 0.052]))  # a goal 8 mm under it
+    trajectory = np.zeros((100, 9))
+    trajectory[:, 0::3] = goal_q
+    follower = np.zeros(9)
+    follower[0::3] = q
+    policy = Policy(prop1_run, drive_lower_with=trajectory, goal_floor_mm=0.5)
+    seen = []
+    step = policy.lower.step
+    policy.lower.step = lambda s, goal=None, previous=None: seen.append(goal.copy()) or step(s, goal, previous)
+
+    def goal_tip(goal):
+        full = np.zeros(18)
+        full[:9] = goal
+        return forward(policy.lower.norm.denormalise(full)[0:9:3])
+
+    for force_n, expected_z in ((0.0, 0.052), (0.5, 0.0595)):  # in the air, then pressing with 0.5 N
+        follower[2::3] = -jacobian(q).T @ np.array([0.0, 0.0, force_n])  # the reaction torques of that force
+        policy.step(follower, 0)
+        np.testing.assert_allclose(goal_tip(seen[-1]), [0.192, 0.012, expected_z], atol=1e-6)
+        np.testing.assert_allclose(seen[-1][1::3], policy._goal[1::3])  # velocities and torques as set
+    trajectory[:, 0::3] = inverse(np.array([0.192, 0.012, 0.068]))  # a lift: the goal above the tip stays
+    lifting = Policy(prop1_run, drive_lower_with=trajectory, goal_floor_mm=0.5)
+    lifting.step(follower, 0)
+    np.testing.assert_allclose(goal_tip(lifting._goals_on_paper(follower)[0]), [0.192, 0.012, 0.068], atol=1e-6)
+    with pytest.raises(PolicyError, match=">= 0 mm"):
+        Policy(prop1_run, goal_floor_mm=-1.0)
+
+
 def test_eval_can_select_checkpoints_of_the_upper_layer(prop1_run, tmp_path):
     from bilateral_il.control import preset
     from bilateral_il.evaluation.evaluate import evaluate

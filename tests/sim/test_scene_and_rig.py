@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bilateral_il.control import preset
-from bilateral_il.sim import ENCODER_RESOLUTION_RAD, Rig, SceneConfig, build_model, forward, inverse
+from bilateral_il.sim import ENCODER_RESOLUTION_RAD, Rig, SceneConfig, build_model, forward, inverse, jacobian
 from bilateral_il.sim.identify import identify_arm
 from bilateral_il.sim.scene import JOINT_RANGE_RAD, START_POSE_RAD
 
@@ -31,6 +31,18 @@ def test_forward_kinematics_matches_mujoco_and_inverse_roundtrips():
     assert p[0] == pytest.approx(0.178, abs=1e-3)
     with pytest.raises(ValueError, match="reach"):
         inverse(np.array([0.5, 0.0, 0.0]))
+
+
+def test_jacobian_matches_mujoco():
+    m = build_model(SceneConfig(paper_height_mm=45))
+    d = mujoco.MjData(m)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "follower_tip")
+    jacp = np.zeros((3, m.nv))
+    for q in ([0.0, 0.05, 1.25], [0.3, -0.2, 1.6], [-0.5, 0.4, 0.9]):
+        d.qpos[3:6] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mj_jacSite(m, d, jacp, None, site)
+        np.testing.assert_allclose(jacobian(np.array(q)), jacp[:, 3:6], atol=1e-12)
 
 
 def test_identified_gravity_model_is_exact():

@@ -192,6 +192,9 @@ class Recipe:
     upper_measure_every: int = 1
     """Run time: a hierarchy's upper layer reads the measured state at every N-th refresh (`bil eval
     --upper-measure-every`)."""
+    goal_floor_mm: float | None = None
+    """Run time: while the pen touches, a Proposed I lower layer's goal lies at most this far under the tip (`bil
+    eval --goal-floor-mm`)."""
     dagger_rounds: int = 0
     """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
     epochs each, clock labels)."""
@@ -221,6 +224,8 @@ RECIPES = {
     "lower-x4": Recipe(lower_data_scale=4),
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
+    # the goal at most 0.5 mm under the touching tip, as in the demonstrations: no slide as the pen lands
+    "goal-floor": Recipe(goal_floor_mm=0.5),
     "upper-noise": Recipe(train={"upper_input_noise": 0.2}),
     # after upper-noise in a combination: the angles' noise small, so that the paper's height stays readable
     "upper-angle-noise": Recipe(train={"upper_input_noise": 0.05, "upper_velocity_noise": 0.2,
@@ -296,6 +301,7 @@ def recipe(name: str) -> Recipe:
                      lower_data_scale=out.lower_data_scale * r.lower_data_scale, train=out.train | r.train,
                      interpolate=out.interpolate and r.interpolate,
                      upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
+                     goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
                      upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
@@ -594,7 +600,8 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     if trajectories is None:
         info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
                                                 interpolate, progress=progress, upper_measure_every=every,
-                                                checkpoints_of="upper" if on_upper else "lower")
+                                                checkpoints_of="upper" if on_upper else "lower",
+                                                goal_floor_mm=chosen.goal_floor_mm)
         per_condition = info["per_condition"]
     else:
         per_condition = {}

@@ -13,7 +13,13 @@ import torch
 
 from ..data.preprocess import MODEL_PERIOD_S, MinMaxNormaliser
 from ..models import BilateralModel, GoalSpec, ModelConfig
+from ..sim.kinematics import forward, inverse, jacobian
 from ..training.runs import layer_dirs
+
+CONTACT_FORCE_N = 0.12
+"""The vertical force at the tip, estimated from the follower's reaction torques, above which the pen touches: in
+closed-loop writing the estimate stays under 0.14 N in the air (99.9 % of model steps) and over 0.12 N in 99 % of
+the steps that press harder than 0.15 N."""
 
 
 class PolicyError(ValueError):
@@ -73,13 +79,22 @@ class Policy:
     flat model or of the lower layer (the layers train for different numbers of epochs, as in the paper);
     `upper_checkpoint` the upper layer's. None: the last. `upper_measure_every` N (deviation, option): the upper
     layer reads the measured follower state only at every N-th refresh and its own previous prediction at the
-    others, the feeding rule it was trained with at autoregressive number N; 1 (the paper): always measured."""
+    others, the feeding rule it was trained with at autoregressive number N; 1 (the paper): always measured.
+    `goal_floor_mm` (deviation, option; Proposed I on a horizontal surface): while the follower's estimated tip force
+    says the pen touches, the lower layer's goal lies at most this far under the tip, as the demonstrations' goals
+    do (the follower cannot go into the paper). An upper layer cannot see the paper and sets goals up to a period's
+    descent under it; a joint-space servo towards such a goal slides the pressed pen along the paper. None (the
+    paper): the goal as the upper layer sets it. It uses the arm's kinematics (sim/kinematics.py)."""
 
     def __init__(self, run: Path, checkpoint: int | None = None, drive_lower_with: np.ndarray | None = None,
-                 upper_checkpoint: int | None = None, upper_measure_every: int = 1):
+                 upper_checkpoint: int | None = None, upper_measure_every: int = 1,
+                 goal_floor_mm: float | None = None):
         if upper_measure_every < 1:
             raise PolicyError(f"upper_measure_every must be >= 1, got {upper_measure_every}")
+        if goal_floor_mm is not None and not goal_floor_mm >= 0:
+            raise PolicyError(f"goal_floor_mm must be >= 0 mm under the tip, got {goal_floor_mm}")
         self.upper_measure_every = upper_measure_every
+        self.goal_floor_mm = goal_floor_mm
         run = Path(run)
         if not (run / "config.json").exists():
             raise PolicyError(f"{run}: not a run folder (no config.json)")
@@ -106,6 +121,9 @@ class Policy:
             raise PolicyError(f"{run}: --drive-lower-with needs the follower state (T, {3 * lower.config.n_joints}), "
                               f"got shape {np.shape(drive_lower_with)}")
         self.n = lower.config.n_joints
+        if goal_floor_mm is not None and (self.goal is None or self.goal.kind != "state" or self.n != 3):
+            raise PolicyError(f"{run}: a goal floor needs a Proposed I run of the 3-joint arm (its goals are "
+                              f"follower states)")
         self.scheme = lower.scheme
         self.config = cfg
         self.trajectory = None if drive_lower_with is None else np.asarray(drive_lower_with, float)
@@ -151,6 +169,34 @@ class Policy:
         self._goals = [np.mean([upper.norm.convert(y, self._upper_channels, lower.norm) for upper, y in predictions],
                                axis=0) for lower in self.lowers]
 
+    def _goals_on_paper(self, follower_state: np.ndarray) -> list[np.ndarray]:
+        """The goals with their tip raised to `goal_floor_mm` under the follower's tip while the pen touches."""
+        q, tau = follower_state[0::3], follower_state[2::3]
+        try:
+            force_z = -np.linalg.solve(jacobian(q).T, tau)[2]  # τ̂ = -Jᵀ f: the force the paper pushes up with
+        except np.linalg.LinAlgError:  # a singular pose: no estimate
+            return self._goals
+        if force_z < CONTACT_FORCE_N:
+            return self._goals
+        channels, _ = self.goal.channels_and_offsets(self.n)
+        angles = [i for i, c in enumerate(channels) if c % 3 == 0]  # the goal's θ entries (j1.pos, j2.pos, …)
+        full = np.zeros(6 * self.n)
+        full[channels] = self._goals[0]
+        goal_tip = forward(self.lower.norm.denormalise(full)[0:3 * self.n:3])
+        floor_z = forward(q)[2] - 1e-3 * self.goal_floor_mm
+        if goal_tip[2] >= floor_z:
+            return self._goals
+        try:
+            full[0:3 * self.n:3] = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))
+        except ValueError:  # out of reach: leave the goal as set
+            return self._goals
+        out = []
+        for lower, goal in zip(self.lowers, self._goals):
+            goal = goal.copy()
+            goal[angles] = lower.norm.normalise(full)[channels][angles]
+            out.append(goal)
+        return out
+
     def step(self, follower_state: np.ndarray, t: int) -> np.ndarray:
         """follower_state (3·joints,) in SI at model step t → the leader command for step t+1 (3·joints,) in SI;
         a lower-layer ensemble's commands averaged."""
@@ -158,12 +204,13 @@ class Policy:
         self._raw[:n3] = follower_state
         if self.goal is not None:
             self._refresh_goal(t)
+        goals = self._goals if self.goal_floor_mm is None else self._goals_on_paper(follower_state)
         commands = []
         for k, (lower, s) in enumerate(zip(self.lowers, self._s)):
             s[:n3] = lower.norm.normalise(self._raw)[:n3]
             if not self._started:  # no prediction yet: the leader is where the follower is
                 s[n3:] = lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
-            y = lower.step(s, None if self._goals is None else self._goals[k])
+            y = lower.step(s, None if goals is None else goals[k])
             predicted = np.zeros(6 * self.n)
             for j, (h, c) in enumerate(self.scheme.targets):
                 if h == 1:

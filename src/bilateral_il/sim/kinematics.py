@@ -18,6 +18,18 @@ def forward(q: np.ndarray) -> np.ndarray:
     return np.stack([r * np.cos(t1), r * np.sin(t1), z], axis=-1)
 
 
+def jacobian(q: np.ndarray) -> np.ndarray:
+    """d(tip position)/d(joint angles) (3, 3) at q (3,): the map from joint velocities to the tip's, and through its
+    transpose from a force at the tip to joint torques."""
+    t1, t2, t3 = q
+    r = UPPER_ARM_M * np.cos(t2) + _L2 * np.cos(t2 + t3)
+    dr2, dr3 = -UPPER_ARM_M * np.sin(t2) - _L2 * np.sin(t2 + t3), -_L2 * np.sin(t2 + t3)
+    c, s = np.cos(t1), np.sin(t1)
+    return np.array([[-r * s, dr2 * c, dr3 * c],
+                     [r * c, dr2 * s, dr3 * s],
+                     [0.0, -r, -_L2 * np.cos(t2 + t3)]])
+
+
 def inverse(p: np.ndarray) -> np.ndarray:
     """Joint angles (..., 3) for tip positions (..., 3) (elbow-down branch, θ3 > 0); ValueError where the arm
     cannot reach."""
