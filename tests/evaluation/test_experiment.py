@@ -220,8 +220,8 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
     import torch
 
     torch.set_num_threads(1)  # as each worker process does
-    # hold: run time only, the paper's run; the ensembles' six layers train on both processes, one each
-    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75+lower-ens2", "hold"]
+    # hold+goal-floor: run time only, the paper's run; the ensembles' six layers train on both processes, one each
+    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75+lower-ens2", "hold+goal-floor"]
     kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=recipes)
     one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
     two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
@@ -238,7 +238,9 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
         paper_lower = tmp_path / where / "runs" / "prop1-f2fl" / "lower" / "last.pt"
         lower = tmp_path / where / "runs" / "prop1-f2fl+upper-noise" / "lower" / "last.pt"
         assert lower.read_bytes() == paper_lower.read_bytes(), where
-    assert two["methods"]["prop1-f2fl+hold"]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
+    assert two["methods"]["prop1-f2fl+hold+goal-floor"]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
+    run_time = json.loads((tmp_path / "two" / "eval" / "prop1-f2fl+hold+goal-floor" / "eval_info.json").read_text())
+    assert (run_time["goal_floor_mm"], run_time["interpolate"]) == (0.5, False)
     timings = json.loads((tmp_path / "one" / "timings.json").read_text())
     assert timings["train prop1-f2fl+upper-noise"] > 0  # labelled by the run trained, in dependency order
     for k in one["methods"]:  # the same runs and numbers either way

@@ -84,7 +84,8 @@ def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict
 def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
              checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
              progress: bool = True, task: dict | None = None, upper_checkpoint: int | None = None,
-             upper_measure_every: int = 1, checkpoints_of: str = "lower", goal_floor_mm: float | None = None) -> dict:
+             upper_measure_every: int = 1, checkpoints_of: str = "lower",
+             goal_floor_mm: float | None = None) -> dict:
     """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
@@ -92,7 +93,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     info = run_task(run) | (task or {})
     of_upper = checkpoints_of == "upper"
     policies = {c: Policy(run, None if of_upper else c, drive_lower_with, c if of_upper else upper_checkpoint,
-                          upper_measure_every, goal_floor_mm) for c in checkpoints}  # fail early if a checkpoint is missing
+                          upper_measure_every, goal_floor_mm)
+                for c in checkpoints}  # fail early if a checkpoint is missing
     out = Path(out)
     per_episode = []
     children = np.random.SeedSequence(seed).spawn(len(conditions) * trials)

@@ -194,7 +194,7 @@ class Recipe:
     --upper-measure-every`)."""
     goal_floor_mm: float | None = None
     """Run time: while the pen touches, a Proposed I lower layer's goal lies at most this far under the tip (`bil
-    eval --goal-floor-mm`)."""
+    eval --goal-floor-mm`); the other methods, whose goals are not follower states or who have none, run without."""
     dagger_rounds: int = 0
     """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
     epochs each, clock labels)."""
@@ -260,6 +260,7 @@ RECIPES = {
     "upper-select": Recipe(upper_candidates=4),
     "upper-e75": Recipe(upper_epoch_scale=0.75),
     "upper-e50": Recipe(upper_epoch_scale=0.5),
+    "upper-e45": Recipe(upper_epoch_scale=0.45),
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
     # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
@@ -601,7 +602,8 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
         info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
                                                 interpolate, progress=progress, upper_measure_every=every,
                                                 checkpoints_of="upper" if on_upper else "lower",
-                                                goal_floor_mm=chosen.goal_floor_mm)
+                                                goal_floor_mm=chosen.goal_floor_mm if job.method.model == "prop1"
+                                                else None)
         per_condition = info["per_condition"]
     else:
         per_condition = {}
