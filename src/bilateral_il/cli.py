@@ -901,7 +901,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
-                         "upper-ens4+upper-e75, the best found so far): paper, "
+                         "upper-ens4+upper-e75, the best found so far, and Proposed I under it +goal-floor): paper, "
                          "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "

@@ -36,13 +36,17 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     out = tmp_path / "exp"
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
-    found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found
-    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found}
+    found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found, and with the goal floor
+    floor = f"{found}+goal-floor"
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
         assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
-        assert m["train_seconds"] > 0 and (out / "runs" / key / "config.json").exists()
-        assert m["run_dir"] == str(out / "runs" / key)
+        run = found if key == floor else key  # run time only: the recipe's run, evaluated again
+        assert m["train_seconds"] > 0 and (out / "runs" / run / "config.json").exists()
+        assert m["run_dir"] == str(out / "runs" / run)
+    floor_eval = json.loads((out / "eval" / floor / "eval_info.json").read_text())
+    assert floor_eval["goal_floor_mm"] == 0.5 and floor_eval["run"] == str(out / "runs" / found)
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
