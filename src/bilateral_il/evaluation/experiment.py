@@ -275,9 +275,10 @@ SELECTION_TRIALS = 3
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
-for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with `goal-floor`). Wiping runs the paper's recipe alone:
-it wipes 40 of 50 trials without a training budget, the writing recipe's height shifts and rest are about the pen,
-and its 4x demonstrations of the long wiping episodes do not fit the quick preset."""
+for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with `goal-floor`).
+Wiping runs the paper's recipe alone: it wipes 40 of 50 trials without a training budget, the writing recipe's
+height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
+preset."""
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE),

@@ -186,14 +186,15 @@ class Policy:
         floor_z = forward(q)[2] - 1e-3 * self.goal_floor_mm
         if goal_tip[2] >= floor_z:
             return self._goals
+        raised = np.zeros(6 * self.n)  # in SI; only its angles are used
         try:
-            full[0:3 * self.n:3] = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))
+            raised[0:3 * self.n:3] = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))
         except ValueError:  # out of reach: leave the goal as set
             return self._goals
         out = []
         for lower, goal in zip(self.lowers, self._goals):
             goal = goal.copy()
-            goal[angles] = lower.norm.normalise(full)[channels][angles]
+            goal[angles] = lower.norm.normalise(raised)[channels][angles]
             out.append(goal)
         return out
 
