@@ -124,6 +124,10 @@ class Policy:
         if goal_floor_mm is not None and (self.goal is None or self.goal.kind != "state" or self.n != 3):
             raise PolicyError(f"{run}: a goal floor needs a Proposed I run of the 3-joint arm (its goals are "
                               f"follower states)")
+        if self.goal is not None:
+            self._goal_channels = self.goal.channels_and_offsets(self.n)[0]
+            # the goal's θ entries (j1.pos, j2.pos, …), where a goal floor raises it
+            self._goal_angles = [i for i, c in enumerate(self._goal_channels) if c % 3 == 0]
         self.scheme = lower.scheme
         self.config = cfg
         self.trajectory = None if drive_lower_with is None else np.asarray(drive_lower_with, float)
@@ -178,8 +182,7 @@ class Policy:
             return self._goals
         if force_z < CONTACT_FORCE_N:
             return self._goals
-        channels, _ = self.goal.channels_and_offsets(self.n)
-        angles = [i for i, c in enumerate(channels) if c % 3 == 0]  # the goal's θ entries (j1.pos, j2.pos, …)
+        channels, angles = self._goal_channels, self._goal_angles
         full = np.zeros(6 * self.n)
         full[channels] = self._goals[0]
         goal_tip = forward(self.lower.norm.denormalise(full)[0:3 * self.n:3])
