@@ -88,3 +88,13 @@ def test_convert_between_normalisers():
     si = np.array([1.5, 0.5])
     assert np.allclose(a.convert(a.normalise(si), [0, 1], b), b.normalise(si))
     assert np.allclose(a.convert(a.normalise(si)[1:], [1], b), b.normalise(si)[1:])
+
+
+def test_normalise_a_subset_of_channels_by_their_own_ranges():
+    norm = MinMaxNormaliser(("x", "y", "z"), np.array([0.0, -1.0, 10.0]), np.array([2.0, 1.0, 20.0]))
+    # hand-computed: y = 0.5 in [-1, 1] -> 0.5; z = 12.5 in [10, 20] -> -0.5
+    assert np.allclose(norm.normalise(np.array([0.5, 12.5]), [1, 2]), [0.5, -0.5])
+    assert np.allclose(norm.normalise(np.array([[12.5, 0.5]]), [2, 1]), [[-0.5, 0.5]])  # any order, any batch
+    assert np.allclose(norm.denormalise(np.array([-0.5]), slice(2, None)), [12.5])
+    full = np.array([1.0, 0.5, 12.5])
+    assert np.array_equal(norm.normalise(full[1:], slice(1, None)), norm.normalise(full)[1:])  # bitwise

@@ -78,16 +78,16 @@ class MinMaxNormaliser:
         span = self.maximum - self.minimum
         return np.where(span > 1e-12, span, 1.0)  # a constant channel maps to −1, not to a division by zero
 
-    def normalise(self, x: np.ndarray) -> np.ndarray:
-        return 2.0 * (x - self.minimum) / self._span - 1.0
+    def normalise(self, x: np.ndarray, channels: list[int] | slice = slice(None)) -> np.ndarray:
+        """x's last axis holds these channels (by default all of them, in order)."""
+        return 2.0 * (x - self.minimum[channels]) / self._span[channels] - 1.0
 
-    def denormalise(self, y: np.ndarray) -> np.ndarray:
-        return (y + 1.0) / 2.0 * self._span + self.minimum
+    def denormalise(self, y: np.ndarray, channels: list[int] | slice = slice(None)) -> np.ndarray:
+        return (y + 1.0) / 2.0 * self._span[channels] + self.minimum[channels]
 
     def convert(self, y: np.ndarray, channels: list[int], to: "MinMaxNormaliser") -> np.ndarray:
         """Values of these channels, normalised by this normaliser, normalised by `to` instead."""
-        si = (y + 1.0) / 2.0 * self._span[channels] + self.minimum[channels]
-        return 2.0 * (si - to.minimum[channels]) / to._span[channels] - 1.0
+        return to.normalise(self.denormalise(y, channels), channels)
 
     def check_channels(self, channels: tuple[str, ...] | list[str], where: str = "the data") -> None:
         if tuple(channels) != self.channels:

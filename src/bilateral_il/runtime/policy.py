@@ -125,9 +125,10 @@ class Policy:
             raise PolicyError(f"{run}: a goal floor needs a Proposed I run of the 3-joint arm (its goals are "
                               f"follower states)")
         if self.goal is not None:
-            self._goal_channels = self.goal.channels_and_offsets(self.n)[0]
-            # the goal's θ entries (j1.pos, j2.pos, …), where a goal floor raises it
+            self._goal_channels, self._goal_offsets = self.goal.channels_and_offsets(self.n)
+            # the goal's θ entries (j1.pos, j2.pos, …) and their channels, where a goal floor raises it
             self._goal_angles = [i for i, c in enumerate(self._goal_channels) if c % 3 == 0]
+            self._goal_angle_channels = [self._goal_channels[i] for i in self._goal_angles]
         self.scheme = lower.scheme
         self.config = cfg
         self.trajectory = None if drive_lower_with is None else np.asarray(drive_lower_with, float)
@@ -156,11 +157,9 @@ class Policy:
         if t % period != 0 and self._goals is not None:
             return
         if self.trajectory is not None:  # experiment 3: goals from a recorded follower trajectory
-            channels, offsets = self.goal.channels_and_offsets(self.n)
-            T = len(self.trajectory)
-            full = np.zeros((len(offsets), 6 * self.n))
-            full[:, :3 * self.n] = [self.trajectory[min(t + o, T - 1)] for o in offsets]
-            self._goals = [lower.norm.normalise(full)[:, channels].reshape(-1) for lower in self.lowers]
+            channels, last = self._goal_channels, len(self.trajectory) - 1
+            rows = self.trajectory[[min(t + o, last) for o in self._goal_offsets]][:, channels]
+            self._goals = [lower.norm.normalise(rows, channels).reshape(-1) for lower in self.lowers]
             return
         measured = self.uppers[0].t % self.upper_measure_every == 0  # on the upper layer's own step counter
         predictions = []
@@ -182,22 +181,19 @@ class Policy:
             return self._goals
         if force_z < CONTACT_FORCE_N:
             return self._goals
-        channels, angles = self._goal_channels, self._goal_angles
-        full = np.zeros(6 * self.n)
-        full[channels] = self._goals[0]
-        goal_tip = forward(self.lower.norm.denormalise(full)[0:3 * self.n:3])
+        angles, angle_channels = self._goal_angles, self._goal_angle_channels
+        goal_tip = forward(self.lower.norm.denormalise(self._goals[0][angles], angle_channels))
         floor_z = forward(q)[2] - 1e-3 * self.goal_floor_mm
         if goal_tip[2] >= floor_z:
             return self._goals
-        raised = np.zeros(6 * self.n)  # in SI; only its angles are used
         try:
-            raised[0:3 * self.n:3] = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))
+            raised = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))  # joint angles in rad
         except ValueError:  # out of reach: leave the goal as set
             return self._goals
         out = []
         for lower, goal in zip(self.lowers, self._goals):
             goal = goal.copy()
-            goal[angles] = lower.norm.normalise(raised)[channels][angles]
+            goal[angles] = lower.norm.normalise(raised, angle_channels)
             out.append(goal)
         return out
 
@@ -211,9 +207,9 @@ class Policy:
         goals = self._goals if self.goal_floor_mm is None else self._goals_on_paper(follower_state)
         commands = []
         for k, (lower, s) in enumerate(zip(self.lowers, self._s)):
-            s[:n3] = lower.norm.normalise(self._raw)[:n3]
+            s[:n3] = lower.norm.normalise(follower_state, slice(0, n3))
             if not self._started:  # no prediction yet: the leader is where the follower is
-                s[n3:] = lower.norm.normalise(np.concatenate([np.zeros(n3), follower_state]))[n3:]
+                s[n3:] = lower.norm.normalise(follower_state, slice(n3, None))
             y = lower.step(s, None if goals is None else goals[k])
             predicted = np.zeros(6 * self.n)
             for j, (h, c) in enumerate(self.scheme.targets):
@@ -221,7 +217,7 @@ class Policy:
                     predicted[c] = y[j]
             if any(c >= n3 for _, c in self.scheme.targets):
                 s[n3:] = predicted[n3:]  # L̂_{t+1}: the FL2FL input at the next step
-            commands.append(lower.norm.denormalise(predicted)[n3:])
+            commands.append(lower.norm.denormalise(predicted[n3:], slice(n3, None)))
         self._started = True
         return np.mean(commands, axis=0)
 
