@@ -7,7 +7,7 @@ import pytest
 
 from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
-                                               run_experiment, selected_checkpoints)
+                                               _hierarchy_claims, run_experiment, selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -299,3 +299,16 @@ def test_wipe_runs_the_papers_recipe_alone_at_every_tilt(tmp_path):
     (m,) = results["methods"].values()
     assert set(m["success_rate"]) == {"0", "5", "10", "15", "20"} and m["settings"]["ar"] == 5
     assert load_dataset(tmp_path / "wipe" / "data")[0].meta["repetitions"] == 2
+
+
+def test_the_training_time_claim_names_one_hierarchy_once_and_a_range_of_several():
+    method = lambda seconds, stopped=False: {  # noqa: E731
+        "success_rate": {"70": 0.0}, "train_seconds": seconds, "val_loss": 2.0, "hold_baseline_val_loss": 1.0,
+        "epochs": {"model": {"trained": 3 if stopped else 30, "planned": 30, "budget_stopped": stopped}}}
+    summary = {"conditions": {"trained": ["70"], "held_out": []},
+               "methods": {"prop1-f2fl": method(185.0), "cwrnn-f2fl": method(100.0)}}
+    line = next(x for x in _hierarchy_claims(summary) if "Training time" in x)
+    assert "the hierarchy 185 s, 1.9 of it" in line and "ran its planned epochs" in line  # 185 / 100, hand-computed
+    summary["methods"] |= {"prop2-f2fl": method(40.0), "cwrnn-f2fl": method(400.0, stopped=True)}
+    line = next(x for x in _hierarchy_claims(summary) if "Training time" in x)
+    assert "the hierarchies 40-185 s, 0.1-0.46 of it" in line and "after 3 of 30 epochs" in line

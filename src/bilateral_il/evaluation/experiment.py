@@ -963,12 +963,14 @@ def _hierarchy_claims(s: dict) -> list[str]:
                 else "the hierarchies succeed at least as often." if mean(hierarchies[best_h]) >= mean(baselines[best_b])
                 else "the hierarchies succeed less often.")]
     seconds = sorted(r["train_seconds"] for r in hierarchies.values())
+    span = lambda lo, hi, fmt: f"{lo:{fmt}}" if f"{lo:{fmt}}" == f"{hi:{fmt}}" else f"{lo:{fmt}}-{hi:{fmt}}"  # noqa: E731
     for b, br in baselines.items():
         stopped = any(e["budget_stopped"] for e in br["epochs"].values())
         e = next(iter(br["epochs"].values()))
-        lines.append(f"- Training time against {b} ({br['train_seconds']:.0f} s): the hierarchies {seconds[0]:.0f}-"
-                     f"{seconds[-1]:.0f} s, {seconds[0] / br['train_seconds']:.2g}-{seconds[-1] / br['train_seconds']:.2g} "
-                     "of it (the paper: <= 1/20 = 0.05). " +
+        ratio = span(seconds[0] / br["train_seconds"], seconds[-1] / br["train_seconds"], ".2g")
+        lines.append(f"- Training time against {b} ({br['train_seconds']:.0f} s): the "
+                     f"{'hierarchy' if len(seconds) == 1 else 'hierarchies'} {span(seconds[0], seconds[-1], '.0f')} s, "
+                     f"{ratio} of it (the paper: <= 1/20 = 0.05). " +
                      (f"{b} stopped at its time budget after {e['trained']} of {e['planned']} epochs (validation "
                       f"loss {br['val_loss'] / br['hold_baseline_val_loss']:.3g}x that of holding still), so its time "
                       "to converge is not measured here: `bil bench --train-cost` measures it."
