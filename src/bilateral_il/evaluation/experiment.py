@@ -809,8 +809,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
                              trajectories=trajectories)
         trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation)
-        for _ in plans[1:] + plans:
-            stage()  # the other training and evaluation stages: their time is in the first
+        for _ in plans[1:] + plans:  # the other training and evaluation stages ran in this one: no times of their own
+            next(steps)
     else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
         trained_settings, after = {}, _after(plans)
         for job in sorted(plans, key=lambda j: after[j.key] is not None):
