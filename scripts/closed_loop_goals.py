@@ -2,7 +2,8 @@
 its policy on the follower states it recorded (the policy is deterministic, so this gives back the goals it set),
 and the goal's tip height against the paper while the pen was down, in mm: the median, and the lowest over the
 first stroke. A goal under the paper makes the pen slide along it as the arm presses (a stroke that starts with a
-hook, too long); one above it presses too lightly.
+hook, too long); one above it presses too lightly. Also the ink's extent along the paper (x and y, pen down)
+over that of the goals set for the same steps: above 1, letters drawn larger than their goals.
 
     python scripts/closed_loop_goals.py EVAL_DIR [--plot OUT.png --trials 20-trial04,45-trial02]
 """
@@ -33,14 +34,13 @@ def replay(policy: Policy, follower: np.ndarray, leader: np.ndarray) -> tuple[np
     the largest difference between the commands given again and those recorded (the last tick of each step holds
     the step's command; float32 storage leaves about 1e-3)."""
     channels, _ = policy.goal.channels_and_offsets(policy.n)
-    full = np.zeros(6 * policy.n)
+    angles = [i for i, c in enumerate(channels) if c % 3 == 0]
     policy.reset()
     tips, mismatch = [], 0.0
     for t in range(len(follower) // TICKS_PER_STEP):
         command = policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
         mismatch = max(mismatch, float(np.abs(command - leader[TICKS_PER_STEP * t + TICKS_PER_STEP - 1]).max()))
-        full[channels] = policy._goal
-        tips.append(forward(policy.lower.norm.denormalise(full)[0:3 * policy.n:3]))
+        tips.append(forward(policy.lower.norm.denormalise(policy._goal, channels)[angles]))  # the goal as set
     return np.array(tips), mismatch
 
 
@@ -67,7 +67,7 @@ def main() -> None:
         ckpt = meta["checkpoint"]
         if ckpt not in policies:
             policy = Policy(Path(info["run"]), ckpt, upper_checkpoint=info["upper_checkpoint"],
-                            upper_measure_every=info["upper_measure_every"])
+                            upper_measure_every=info["upper_measure_every"], goal_floor_mm=info.get("goal_floor_mm"))
             if policy.goal is None or policy.goal.kind != "state" or not policy.uppers:
                 raise SystemExit(f"{info['run']}: a Proposed I run is needed (its goals are follower states)")
             policies[ckpt] = policy
@@ -76,17 +76,23 @@ def main() -> None:
         ahead = policies[ckpt].goal.period
         down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][ahead:len(goal)] > PEN_DOWN_N
         offset_mm = 1000 * goal[:len(down), 2] - height
+        tip = column(table, "tip_pos_m")[TICKS_PER_STEP - 1::TICKS_PER_STEP][ahead:ahead + len(down)]
         ok = success[(height, tuple(meta["seed"]), ckpt)]
         if down.any():
             start = int(np.argmax(down))
             end = start + int(np.argmin(down[start:])) if not down[start:].all() else len(down)  # the first lift
-            rows.append((height, ok, float(np.median(offset_mm[down])), float(offset_mm[start:end].min())))
+            # how far the ink spreads along the paper against the goals set for those steps: > 1, letters too big
+            # for goals of the right size (the lower layer's doing); about 1, goals that were too big themselves
+            spread = np.ptp(tip[down, :2], axis=0) / np.ptp(goal[:len(down)][down, :2], axis=0)
+            rows.append((height, ok, float(np.median(offset_mm[down])), float(offset_mm[start:end].min()),
+                         *spread.tolist()))
         else:
-            rows.append((height, ok, np.nan, np.nan))
+            rows.append((height, ok, np.nan, np.nan, np.nan, np.nan))
         name = path.stem.split("-epoch")[0]
         print(f"{name}: {'pass' if ok else 'fail'}, goal above the paper while the pen is down: median "
-              f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm (commands given again "
-              f"within {mismatch:.1e} of those recorded)")
+              f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm; ink's extent / its goals' "
+              f"x {rows[-1][4]:.2f}, y {rows[-1][5]:.2f} (commands given again within {mismatch:.1e} of those "
+              "recorded)")
         if name in args.trials.split(","):
             plotted[name] = (column(table, "tip_pos_m"), goal, ahead)
     for height in sorted({r[0] for r in rows}, reverse=True):
@@ -95,7 +101,9 @@ def main() -> None:
             if sel:
                 print(f"{height:g} mm, {len(sel)} {'passing' if ok else 'failing'}: median goal above the paper "
                       f"{np.median([r[2] for r in sel]):+.1f} mm, lowest in the first stroke "
-                      f"{np.median([r[3] for r in sel]):+.1f} mm (medians over trials)")
+                      f"{np.median([r[3] for r in sel]):+.1f} mm, ink's extent / its goals' x "
+                      f"{np.median([r[4] for r in sel]):.2f}, y {np.median([r[5] for r in sel]):.2f} (medians over "
+                      "trials)")
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
