@@ -114,6 +114,13 @@ def test_closed_loop_goals_script_replays_a_trial(data, tmp_path, capsys):
     assert (tmp_path / "g.png").exists()
     r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
     assert r.returncode != 0 and "no eval_info.json" in r.stderr
+    pool = script.with_name("pool_evals.py")  # the sums over eval folders, here the same folder twice
+    r = subprocess.run([sys.executable, str(pool), str(ev), str(ev)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    passed = int(json.loads((ev / "eval_info.json").read_text())["per_episode"][0]["success"])
+    assert f"at 45 ({passed} of 1)" in r.stdout and f"45: {2 * passed} of 2; {2 * passed} of 2 trials" in r.stdout
+    r = subprocess.run([sys.executable, str(pool), str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode != 0 and "no eval_info.json" in r.stderr
 
 
 def test_rerun_resumes_and_does_not_retrain(data, tmp_path, capsys):
