@@ -3,7 +3,8 @@ its policy on the follower states it recorded (the policy is deterministic, so t
 and the goal's tip height against the paper while the pen was down, in mm: the median, and the lowest over the
 first stroke. A goal under the paper makes the pen slide along it as the arm presses (a stroke that starts with a
 hook, too long); one above it presses too lightly. Also the ink's extent along the paper (x and y, pen down)
-over that of the goals set for the same steps: above 1, letters drawn larger than their goals.
+over that of the goals set for the same steps: above 1, letters drawn larger than their goals; and how far ahead
+of the pen the goals were set against how far the pen got in the period (the tempo).
 
     python scripts/closed_loop_goals.py EVAL_DIR [--plot OUT.png --trials 20-trial04,45-trial02]
 """
@@ -44,11 +45,30 @@ def replay(policy: Policy, follower: np.ndarray, leader: np.ndarray) -> tuple[np
     return np.array(tips), mismatch
 
 
+def demo_pace(dataset: Path, period: int) -> None:
+    """Per paper height, the median distance along the paper the demonstrations' pen covers in one goal period
+    while it is down: the lead a goal F(t + period) has over the pen in the data."""
+    from bilateral_il.data import load_dataset
+
+    pace: dict = {}
+    for e in load_dataset(dataset):
+        steps = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)
+        tip, force = e.sim["tip_pos"][steps], e.sim["normal_force"][steps]
+        down = force[period:] > PEN_DOWN_N
+        pace.setdefault(e.meta["condition"]["paper_height_mm"], []).append(
+            1000 * np.median(np.linalg.norm(tip[period:, :2] - tip[:-period, :2], axis=1)[down]))
+    for height in sorted(pace, reverse=True):
+        print(f"{height:g} mm, {len(pace[height])} demonstrations of {dataset}: the pen {np.median(pace[height]):.1f} "
+              "mm on in a period (median)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("eval_dir", type=Path, help="a `bil eval` output folder (eval_info.json, episodes/)")
     ap.add_argument("--plot", type=Path, help="a PNG of tip and goal against time for the trials of --trials")
     ap.add_argument("--trials", default="", help="trial names for --plot, e.g. 20-trial04,45-trial02")
+    ap.add_argument("--demos", type=Path, help="a dataset (bil collect): how far its pen got in a period, per height, "
+                    "the pace the goals' lead compares with")
     args = ap.parse_args()
     info_path = args.eval_dir / "eval_info.json"
     if not info_path.exists():
@@ -76,7 +96,8 @@ def main() -> None:
         ahead = policies[ckpt].goal.period
         down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][ahead:len(goal)] > PEN_DOWN_N
         offset_mm = 1000 * goal[:len(down), 2] - height
-        tip = column(table, "tip_pos_m")[TICKS_PER_STEP - 1::TICKS_PER_STEP][ahead:ahead + len(down)]
+        tips = column(table, "tip_pos_m")[TICKS_PER_STEP - 1::TICKS_PER_STEP]
+        now, tip = tips[:len(down)], tips[ahead:ahead + len(down)]  # at the refresh, and a period later
         ok = success[(height, tuple(meta["seed"]), ckpt)]
         if down.any():
             start = int(np.argmax(down))
@@ -84,14 +105,18 @@ def main() -> None:
             # how far the ink spreads along the paper against the goals set for those steps: > 1, letters too big
             # for goals of the right size (the lower layer's doing); about 1, goals that were too big themselves
             spread = np.ptp(tip[down, :2], axis=0) / np.ptp(goal[:len(down)][down, :2], axis=0)
+            # how far ahead of the pen each goal was set, and how far the pen got in that period: the tempo
+            lead = 1000 * np.median(np.linalg.norm(goal[:len(down)][down, :2] - now[down, :2], axis=1))
+            travel = 1000 * np.median(np.linalg.norm(tip[down, :2] - now[down, :2], axis=1))
             rows.append((height, ok, float(np.median(offset_mm[down])), float(offset_mm[start:end].min()),
-                         *spread.tolist()))
+                         *spread.tolist(), lead, travel))
         else:
-            rows.append((height, ok, np.nan, np.nan, np.nan, np.nan))
+            rows.append((height, ok, *[np.nan] * 6))
         name = path.stem.split("-epoch")[0]
         print(f"{name}: {'pass' if ok else 'fail'}, goal above the paper while the pen is down: median "
               f"{rows[-1][2]:+.1f} mm, lowest in the first stroke {rows[-1][3]:+.1f} mm; ink's extent / its goals' "
-              f"x {rows[-1][4]:.2f}, y {rows[-1][5]:.2f} (commands given again within {mismatch:.1e} of those "
+              f"x {rows[-1][4]:.2f}, y {rows[-1][5]:.2f}; goals set {rows[-1][6]:.1f} mm ahead of the pen, which "
+              f"got {rows[-1][7]:.1f} mm a period later (commands given again within {mismatch:.1e} of those "
               "recorded)")
         if name in args.trials.split(","):
             plotted[name] = (column(table, "tip_pos_m"), goal, ahead)
@@ -102,8 +127,11 @@ def main() -> None:
                 print(f"{height:g} mm, {len(sel)} {'passing' if ok else 'failing'}: median goal above the paper "
                       f"{np.median([r[2] for r in sel]):+.1f} mm, lowest in the first stroke "
                       f"{np.median([r[3] for r in sel]):+.1f} mm, ink's extent / its goals' x "
-                      f"{np.median([r[4] for r in sel]):.2f}, y {np.median([r[5] for r in sel]):.2f} (medians over "
-                      "trials)")
+                      f"{np.median([r[4] for r in sel]):.2f}, y {np.median([r[5] for r in sel]):.2f}, goals "
+                      f"{np.median([r[6] for r in sel]):.1f} mm ahead, the pen {np.median([r[7] for r in sel]):.1f} "
+                      "mm on (medians over trials)")
+    if args.demos:
+        demo_pace(args.demos, next(iter(policies.values())).goal.period)
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")

@@ -1,6 +1,7 @@
 """`bil train`, `bil tune` and `bil bench` at tiny sizes, and their bad-input errors."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -106,12 +107,13 @@ def test_closed_loop_goals_script_replays_a_trial(data, tmp_path, capsys):
     assert main(["eval", str(run), "--heights", "45", "--trials", "1", "--out", str(ev), "--quiet"]) == 0
     capsys.readouterr()
     script = Path(__file__).parents[1] / "scripts" / "closed_loop_goals.py"
-    r = subprocess.run([sys.executable, str(script), str(ev), "--plot", str(tmp_path / "g.png"), "--trials", "45-trial00"],
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, str(script), str(ev), "--plot", str(tmp_path / "g.png"), "--trials", "45-trial00",
+                        "--demos", str(data)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     trial = next(line for line in r.stdout.split("\n") if line.startswith("45-trial00: "))
     assert float(trial.split("within ")[1].split(" ")[0]) < 1e-2  # the replay gives back the recorded commands
     assert (tmp_path / "g.png").exists()
+    assert re.search(r"50 mm, \d+ demonstrations of .*: the pen \d+\.\d mm on in a period", r.stdout), r.stdout
     r = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
     assert r.returncode != 0 and "no eval_info.json" in r.stderr
     pool = script.with_name("pool_evals.py")  # the sums over eval folders, here the same folder twice
