@@ -22,6 +22,7 @@ from bilateral_il.runtime.policy import Policy
 from bilateral_il.sim import forward
 
 PEN_DOWN_N = 0.05
+AT_STEPS = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)  # a 1 kHz column at the model steps: each step's last tick
 
 
 def column(table, name: str) -> np.ndarray:
@@ -34,14 +35,13 @@ def replay(policy: Policy, follower: np.ndarray, leader: np.ndarray) -> tuple[np
     """The goal's tip (steps, 3) [m] at each model step (the step-t state is the one recorded after step t-1), and
     the largest difference between the commands given again and those recorded (the last tick of each step holds
     the step's command; float32 storage leaves about 1e-3)."""
-    channels, _ = policy.goal.channels_and_offsets(policy.n)
-    angles = [i for i, c in enumerate(channels) if c % 3 == 0]
+    angles, channels = policy._goal_angles, policy._goal_angle_channels  # the goal's θ entries, as the floor reads them
     policy.reset()
     tips, mismatch = [], 0.0
     for t in range(len(follower) // TICKS_PER_STEP):
         command = policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
         mismatch = max(mismatch, float(np.abs(command - leader[TICKS_PER_STEP * t + TICKS_PER_STEP - 1]).max()))
-        tips.append(forward(policy.lower.norm.denormalise(policy._goal, channels)[angles]))  # the goal as set
+        tips.append(forward(policy.lower.norm.denormalise(policy._goal[angles], channels)))  # the goal as set
     return np.array(tips), mismatch
 
 
@@ -52,8 +52,7 @@ def demo_pace(dataset: Path, period: int) -> None:
 
     pace: dict = {}
     for e in load_dataset(dataset):
-        steps = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)
-        tip, force = e.sim["tip_pos"][steps], e.sim["normal_force"][steps]
+        tip, force = e.sim["tip_pos"][AT_STEPS], e.sim["normal_force"][AT_STEPS]
         down = force[period:] > PEN_DOWN_N
         pace.setdefault(e.meta["condition"]["paper_height_mm"], []).append(
             1000 * np.median(np.linalg.norm(tip[period:, :2] - tip[:-period, :2], axis=1)[down]))
@@ -94,9 +93,9 @@ def main() -> None:
         goal, mismatch = replay(policies[ckpt], column(table, "observation.state"), column(table, "action"))
         # the goal set at step t is F̂(t + period): compare it with the paper where the pen is down then
         ahead = policies[ckpt].goal.period
-        down = column(table, "normal_force_n")[TICKS_PER_STEP - 1::TICKS_PER_STEP, 0][ahead:len(goal)] > PEN_DOWN_N
+        down = column(table, "normal_force_n")[AT_STEPS, 0][ahead:len(goal)] > PEN_DOWN_N
         offset_mm = 1000 * goal[:len(down), 2] - height
-        tips = column(table, "tip_pos_m")[TICKS_PER_STEP - 1::TICKS_PER_STEP]
+        tips = column(table, "tip_pos_m")[AT_STEPS]
         now, tip = tips[:len(down)], tips[ahead:ahead + len(down)]  # at the refresh, and a period later
         ok = success[(height, tuple(meta["seed"]), ckpt)]
         if down.any():
