@@ -268,8 +268,8 @@ def cmd_dataset(args) -> int:
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
-                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "angle_weight", "lower_angle_weight",
-                 "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
+                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "upper_task_space", "angle_weight",
+                 "lower_angle_weight", "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
                  "lower_goal_landing_dip_periods", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
                  "upper_torque_noise", "upper_time_warps", "upper_height_shifts_mm", "upper_height_shift_descent",
                  "upper_height_shift_plane_mm", "lower_height_shifts_mm", "upper_ensemble", "lower_ensemble",
@@ -679,6 +679,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "plus a learned change, with one normalisation range shared by leader and follower")
     tr.add_argument("--upper-residual", action="store_true", default=None,
                     help="deviation from the paper (option): --residual for a hierarchy's upper layer alone")
+    tr.add_argument("--upper-task-space", action="store_true", default=None,
+                    help="deviation from the paper (option, Proposed I on the 3-joint arm): the upper layer reads and "
+                         "predicts the follower's tool tip (position, velocity, force along x, y, z) instead of its "
+                         "joints, so that a letter is the same path at every paper height; its goals reach the lower "
+                         "layer back in joint space")
     tr.add_argument("--upper-grid-phases", action="store_true", default=None,
                     help="deviation from the paper (option): train a hierarchy's upper layer on every phase of its "
                          "20- or 10-step grid (20 or 10 times the sequences), not only the grid that starts at step 0")
@@ -902,7 +907,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "paper, and in the writing experiments the hierarchies also under "
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
                          "upper-ens4+upper-e75, the best found so far, and Proposed I under it +goal-floor): paper, "
-                         "residual, dart, more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
+                         "residual, upper-task (the upper layers on the tool tip's state, not the joints'), dart, "
+                         "more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "

@@ -1,6 +1,7 @@
-"""The residual option: each target starts from ± the follower's present value of its channel."""
+"""The residual option (each target starts from ± the follower's present value of its channel), the upper-layer options."""
 
 import numpy as np
+import pytest
 import torch
 
 from bilateral_il.data.preprocess import MinMaxNormaliser
@@ -62,3 +63,15 @@ def test_upper_residual_applies_to_the_upper_layer_alone():
     assert layers["upper"][0].residual and not layers["lower"][0].residual
     both = layer_configs("prop2", "f2fl", 3, {}, {}, residual=True)
     assert both["upper"][0].residual and both["lower"][0].residual
+
+
+def test_upper_task_space_is_a_proposed_i_upper_layer_option():
+    from bilateral_il.training.runs import RunError, layer_configs
+
+    layers = layer_configs("prop1", "f2fl", 3, {}, {}, upper_task_space=True)
+    assert layers["upper"][0].task_space and not layers["lower"][0].task_space
+    assert ModelConfig.from_dict(layers["upper"][0].to_dict()).task_space
+    assert "task_space" not in layers["lower"][0].to_dict()  # a joint-space layer's config as before the option
+    for model, joints in (("prop2", 3), ("prop1", 2)):
+        with pytest.raises(RunError, match="--upper-task-space needs a Proposed I run"):
+            layer_configs(model, "f2fl", joints, {}, {}, upper_task_space=True)

@@ -162,3 +162,60 @@ def test_a_lower_ensemble_averages_its_members_commands(small_write_dataset, tmp
                  "--lower-from", str(run), "--out", str(other), "--quiet"]) == 0
     assert json.loads((other / "config.json").read_text())["layers"]["lower"] == ["lower", "lower-seed6"]
     assert (other / "lower-seed6" / "last.pt").exists()
+
+
+def test_a_task_space_upper_layer_reads_the_tip_and_sets_joint_space_goals(small_write_dataset, tmp_path):
+    from bilateral_il.sim.kinematics import forward
+    from bilateral_il.training.data import joint_space, task_space
+
+    run = tmp_path / "task"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
+                 "--upper-hidden", "4", "--upper-task-space", "--out", str(run), "--quiet"]) == 0
+    upper_norm = json.loads((run / "upper" / "normaliser.json").read_text())
+    assert upper_norm["channels"][:3] == ["follower.tip.x.pos", "follower.tip.x.vel", "follower.tip.x.force"]
+    lower_cfg = json.loads((run / "lower" / "config.json").read_text())["model"]
+    assert "task_space" not in lower_cfg  # the lower layer stays in joint space, its config as before the option
+    # the upper layer's ranges are the tip's: z spans the descent from the 90 mm hover to the paper
+    z = upper_norm["min"][6], upper_norm["max"][6]
+    assert 0.03 < z[0] < 0.05 and 0.08 < z[1] < 0.10, z
+    policy = Policy(run)
+    upper = policy.uppers[0]
+    assert upper.task_space and not policy.lower.task_space
+    upper.model.core = Probe(9)
+    q = np.array([0.05, 0.35, 1.1])
+    follower = np.zeros(9)
+    follower[0::3], follower[1::3], follower[2::3] = q, [0.02, -0.01, 0.03], [0.01, -0.02, 0.01]
+    policy.step(follower, 0)
+    (t, x), = upper.model.core.seen
+    tip = task_space(follower, 3)
+    assert np.allclose(tip[0::3], forward(q))
+    assert torch.allclose(x[0], torch.as_tensor(upper.norm.normalise(np.r_[tip, np.zeros(9)])[:9], dtype=torch.float32))
+    predicted = upper.norm.denormalise(np.full(9, 100.0), list(range(9)))  # the probe's output, in the tip's units
+    with pytest.raises(ValueError, match="out of the arm's reach"):  # 100 normalised: far out of reach
+        joint_space(predicted, 3)
+    assert np.allclose(policy._goal, policy.lower.norm.normalise(np.r_[follower, np.zeros(9)])[:9])  # so: hold
+    # a prediction within reach comes back through the inverse kinematics
+    within = upper.norm.normalise(np.r_[task_space(follower * 1.1, 3), np.zeros(9)])[:9]
+    upper.model.core = Probe(9)
+    upper.model.core.step = lambda x_, state, t_: (torch.as_tensor(within, dtype=torch.float32)[None], state)
+    policy.reset()
+    policy.step(follower, 0)
+    assert np.allclose(policy._goal, policy.lower.norm.normalise(np.r_[follower * 1.1, np.zeros(9)])[:9], atol=1e-5)
+
+
+def test_task_space_is_tip_position_velocity_and_force():
+    from bilateral_il.sim.kinematics import forward, jacobian
+    from bilateral_il.training.data import joint_space, task_space
+
+    q, w, f = np.array([0.2, 0.5, 1.3]), np.array([0.3, -0.4, 0.2]), np.array([0.1, -0.2, 0.6])
+    tau = jacobian(q).T @ f  # the torques that hold the force f at the tip
+    arm = np.zeros(9)
+    arm[0::3], arm[1::3], arm[2::3] = q, w, tau
+    tip = task_space(arm, 3)
+    dt = 1e-7  # the tip's velocity by a finite difference of the forward kinematics
+    assert np.allclose(tip[0::3], forward(q)) and np.allclose(tip[1::3], (forward(q + w * dt) - forward(q)) / dt)
+    assert np.allclose(tip[2::3], f)
+    both = np.stack([np.r_[arm, arm], np.r_[arm * 0.9, arm]])  # (T, both arms)
+    assert np.allclose(joint_space(task_space(both, 3), 3), both)
+    with pytest.raises(ValueError, match="3-joint arm"):
+        task_space(np.zeros(6), 2)

@@ -57,7 +57,8 @@ class MinMaxNormaliser:
 
     @staticmethod
     def fit(sequences: list[np.ndarray], n_joints: int, robust_quantile: float | None = None,
-            shared: bool = False) -> "MinMaxNormaliser":
+            shared: bool = False, task_space: bool = False) -> "MinMaxNormaliser":
+        """`task_space`: the sequences hold tip states (training/data.py `task_space`), named tip.x.pos, …"""
         x = np.concatenate(sequences)
         if robust_quantile is None:
             lo, hi = x.min(0), x.max(0)
@@ -70,7 +71,8 @@ class MinMaxNormaliser:
             torque = np.arange(2, 2 * n3, 3)
             bound = np.maximum(np.abs(lo[torque]), np.abs(hi[torque]))
             lo[torque], hi[torque] = -bound, bound
-        names = tuple(f"follower.{c}" for c in channel_names(n_joints)) + tuple(f"leader.{c}" for c in channel_names(n_joints))
+        arm = [f"tip.{a}.{q}" for a in "xyz" for q in ("pos", "vel", "force")] if task_space else channel_names(n_joints)
+        names = tuple(f"follower.{c}" for c in arm) + tuple(f"leader.{c}" for c in arm)
         return MinMaxNormaliser(names, lo, hi)
 
     @property

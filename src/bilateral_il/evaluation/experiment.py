@@ -219,6 +219,8 @@ class Recipe:
 RECIPES = {
     "paper": Recipe(),
     "residual": Recipe(train={"residual": True}),
+    # the upper layers on the tool tip's state, not the joints': a letter is the same path at every paper height
+    "upper-task": Recipe(train={"upper_task_space": True}),
     "dart": Recipe(dart_force_n=0.3),
     "more-data": Recipe(data_scale=4),
     "lower-x4": Recipe(lower_data_scale=4),

@@ -32,6 +32,10 @@ class ModelConfig:
     """Deviation (option): predict each target as the follower's present value of the same channel plus a
     learned change (the leader's torque as minus the follower's, as 4ch control makes it); needs a normaliser that
     shares one range between leader and follower (MinMaxNormaliser.fit(shared=True)). Off in the paper."""
+    task_space: bool = False
+    """Deviation (option, a Proposed I upper layer of the 3-joint arm): the layer reads and predicts each arm's state
+    as its tool tip's position, velocity and force (training/data.py `task_space`), so that a letter is the same
+    path at every paper height; the model is unchanged, the data and the policy convert. Off in the paper."""
 
     def __post_init__(self):
         if self.core not in CORES:
@@ -47,13 +51,15 @@ class ModelConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if not self.task_space:  # runs written before the option existed stay the same run
+            del d["task_space"]
         return d
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
         goal = GoalSpec(**d["goal"]) if d.get("goal") else None
         return ModelConfig(d["core"], d["scheme"], d["n_joints"], dict(d.get("core_kwargs", {})), goal,
-                           bool(d.get("residual", False)))
+                           bool(d.get("residual", False)), bool(d.get("task_space", False)))
 
 
 class BilateralModel(nn.Module):

@@ -14,6 +14,7 @@ import torch
 from ..data.preprocess import MODEL_PERIOD_S, MinMaxNormaliser
 from ..models import BilateralModel, GoalSpec, ModelConfig
 from ..sim.kinematics import forward, inverse, jacobian
+from ..training.data import joint_space, task_space
 from ..training.runs import layer_dirs
 
 CONTACT_FORCE_N = 0.12
@@ -56,6 +57,7 @@ class _Layer:
         self.model, self.norm = model, normaliser
         self.inputs = list(model.scheme.inputs)
         self.n = model.config.n_joints
+        self.task_space = model.config.task_space
         self.reset()
 
     def reset(self) -> None:
@@ -162,15 +164,24 @@ class Policy:
             self._goals = [lower.norm.normalise(rows, channels).reshape(-1) for lower in self.lowers]
             return
         measured = self.uppers[0].t % self.upper_measure_every == 0  # on the upper layer's own step counter
-        predictions = []
+        n3 = 3 * self.n  # the upper layers read the follower's state alone (the leader's part of _raw stays 0)
+        tip_state = (np.concatenate([task_space(self._raw[:n3], self.n), self._raw[n3:]])
+                     if any(u.task_space for u in self.uppers) else None)
+        channels, goals = self._upper_channels, []  # per upper layer, its goal in each lower layer's units
         for i, upper in enumerate(self.uppers):
-            x = upper.norm.normalise(self._raw)  # the measured follower state F_t^res, in this upper's units
+            x = upper.norm.normalise(tip_state if upper.task_space else self._raw)  # F_t^res in this upper's units
             y = self._upper_predictions[i] = upper.step(x, previous=None if measured else self._upper_predictions[i])
-            predictions.append((upper, y))
+            if upper.task_space:  # the tip's predicted state, back in joint space
+                try:
+                    si = joint_space(upper.norm.denormalise(y, channels), self.n)
+                except ValueError:  # out of reach, or a singular pose: the goal is where the follower is
+                    si = self._raw[channels]
+                goals.append([lower.norm.normalise(si, channels) for lower in self.lowers])
+            else:
+                goals.append([upper.norm.convert(y, channels, lower.norm) for lower in self.lowers])
         # Proposed I: F̂_{t+20}; Proposed II: θ̂_f(t+10 … t+40), from each upper's units to each lower's (the layers
         # may have been fit on different data), averaged over the upper layers
-        self._goals = [np.mean([upper.norm.convert(y, self._upper_channels, lower.norm) for upper, y in predictions],
-                               axis=0) for lower in self.lowers]
+        self._goals = [np.mean([g[k] for g in goals], axis=0) for k in range(len(self.lowers))]
 
     def _goals_on_paper(self, follower_state: np.ndarray) -> list[np.ndarray]:
         """The goals with their tip raised to `goal_floor_mm` under the follower's tip while the pen touches."""

@@ -19,15 +19,17 @@ def forward(q: np.ndarray) -> np.ndarray:
 
 
 def jacobian(q: np.ndarray) -> np.ndarray:
-    """d(tip position)/d(joint angles) (3, 3) at q (3,): the map from joint velocities to the tip's, and through its
-    transpose from a force at the tip to joint torques."""
-    t1, t2, t3 = q
+    """d(tip position)/d(joint angles) (..., 3, 3) at q (..., 3): the map from joint velocities to the tip's, and
+    through its transpose from a force at the tip to joint torques."""
+    q = np.asarray(q, float)
+    t1, t2, t3 = q[..., 0], q[..., 1], q[..., 2]
     r = UPPER_ARM_M * np.cos(t2) + _L2 * np.cos(t2 + t3)
     dr2, dr3 = -UPPER_ARM_M * np.sin(t2) - _L2 * np.sin(t2 + t3), -_L2 * np.sin(t2 + t3)
     c, s = np.cos(t1), np.sin(t1)
-    return np.array([[-r * s, dr2 * c, dr3 * c],
-                     [r * c, dr2 * s, dr3 * s],
-                     [0.0, -r, -_L2 * np.cos(t2 + t3)]])
+    rows = [[-r * s, dr2 * c, dr3 * c],
+            [r * c, dr2 * s, dr3 * s],
+            [np.zeros_like(r), -r, -_L2 * np.cos(t2 + t3)]]
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def inverse(p: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ import torch
 
 from ..data.preprocess import MODEL_PERIOD_S
 from ..models import GoalSpec, Scheme
-from ..sim.kinematics import forward, inverse
+from ..sim.kinematics import forward, inverse, jacobian
 
 
 def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
@@ -17,6 +17,42 @@ def goal_sequence(s: np.ndarray, goal: GoalSpec, n_joints: int) -> np.ndarray:
     T = len(s)
     t_r = (np.arange(T) // goal.period) * goal.period
     return np.concatenate([s[np.minimum(t_r + o, T - 1)][:, channels] for o in offsets], axis=1)
+
+
+def _need_arm(n_joints: int, what: str) -> None:
+    if n_joints != 3:
+        raise ValueError(f"{what} need the 3-joint arm's kinematics, the data has {n_joints} joints")
+
+
+def task_space(s: np.ndarray, n_joints: int) -> np.ndarray:
+    """Each arm's state (θ, ω, τ per joint) as its tip's (position, velocity, force per axis x, y, z), in the same
+    interleaved layout: p = forward(θ) [m], v = J ω [m/s], and the force f [N] at the tip with τ = Jᵀ f (the
+    simulated arm's closed-form kinematics). s: (..., 9) one arm or (..., 18) both."""
+    _need_arm(n_joints, "task-space states")
+    s = np.asarray(s, float)
+    out = s.copy()
+    for first in range(0, s.shape[-1], 9):
+        q, w, tau = (s[..., first + k:first + 9:3] for k in range(3))
+        J = jacobian(q)
+        out[..., first:first + 9:3] = forward(q)
+        out[..., first + 1:first + 9:3] = (J @ w[..., None])[..., 0]
+        out[..., first + 2:first + 9:3] = np.linalg.solve(np.swapaxes(J, -1, -2), tau[..., None])[..., 0]
+    return out
+
+
+def joint_space(x: np.ndarray, n_joints: int) -> np.ndarray:
+    """The inverse of `task_space`; ValueError where a tip lies out of the arm's reach."""
+    _need_arm(n_joints, "task-space states")
+    x = np.asarray(x, float)
+    out = x.copy()
+    for first in range(0, x.shape[-1], 9):
+        p, v, f = (x[..., first + k:first + 9:3] for k in range(3))
+        q = inverse(p)
+        J = jacobian(q)
+        out[..., first:first + 9:3] = q
+        out[..., first + 1:first + 9:3] = np.linalg.solve(J, v[..., None])[..., 0]
+        out[..., first + 2:first + 9:3] = (np.swapaxes(J, -1, -2) @ f[..., None])[..., 0]
+    return out
 
 
 def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
@@ -48,8 +84,7 @@ def height_shifted(s: np.ndarray, shift_mm: float, n_joints: int, descent: bool 
     everywhere (small once the shift is constant: the added angles then change only with the pose).
 
     plane_mm moves both tips by (x, y) [mm] too, over the whole sequence: the task written elsewhere on the paper."""
-    if n_joints != 3:
-        raise ValueError(f"height shifts need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    _need_arm(n_joints, "height shifts")
     follower = [3 * j for j in range(n_joints)]
     profile = np.full(len(s), shift_mm / 1000.0)
     if descent:
@@ -85,8 +120,7 @@ def contact_lowered(s: np.ndarray, dip_mm: float, n_joints: int) -> np.ndarray:
     """The sequence (SI) with the follower's tip dip_mm lower wherever it touches (within 1 mm of its lowest point):
     as goals, where an upper layer that expects the paper lower than it is puts them. The leader, velocities and
     torques are kept."""
-    if n_joints != 3:
-        raise ValueError(f"lowered contacts need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    _need_arm(n_joints, "lowered contacts")
     angles = [3 * j for j in range(n_joints)]
     tip = forward(s[:, angles])
     contact = _touching(tip[:, 2])
@@ -103,8 +137,7 @@ def landing_lowered(s: np.ndarray, period: int, n_joints: int, share: float, per
     a period ahead of a pen about to land (up to 10 mm under the paper at 25 mm/s and 0.4 s). With `periods` k,
     the goals of the k - 1 periods after it too, the dip fading linearly ((k - i) / k of it in the i-th), as an
     upper layer's goals rise back to the paper. The rest, the leader, velocities and torques are kept."""
-    if n_joints != 3:
-        raise ValueError(f"lowered landings need the 3-joint arm's kinematics, the data has {n_joints} joints")
+    _need_arm(n_joints, "lowered landings")
     angles = [3 * j for j in range(n_joints)]
     tip = forward(s[:, angles])
     touching = _touching(tip[:, 2])

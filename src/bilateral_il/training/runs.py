@@ -20,7 +20,7 @@ from ..io import atomic_path, write_json
 from ..models import GOALS, UPPER, BilateralModel, ModelConfig
 from ..models.schemes import make_scheme
 from .data import (concatenated, contact_lowered, height_shifted, hold_baseline_loss, labelled_tensors, landing_lowered,
-                   model_tensors, time_warped)
+                   model_tensors, task_space, time_warped)
 from .trainer import TrainConfig, evaluate, train
 
 FLAT_CORES = ("lstm", "mtrnn", "cwrnn", "fsrnn")
@@ -63,27 +63,30 @@ class LayerData:
 
 
 def layer_data(episodes: list[Episode], model_cfg: ModelConfig, cfg: TrainConfig, grid: int = 1) -> LayerData:
-    """Split by episode, fit the normaliser on the training episodes, and build both sets' tensors."""
+    """Split by episode, fit the normaliser on the training episodes, and build both sets' tensors (in the tip's
+    task space for a layer that works there: after the height shifts, which move joint-space sequences)."""
     train_seqs, val_seqs, train_ids, val_ids = split_sequences(episodes, cfg.val_fraction, cfg.seed)
-    normaliser = MinMaxNormaliser.fit(train_seqs, model_cfg.n_joints, shared=model_cfg.residual)
-    norm = lambda seqs: [normaliser.normalise(s).astype(np.float32) for s in seqs]  # noqa: E731
-    scheme = make_scheme(model_cfg.scheme, model_cfg.n_joints)
+    n = model_cfg.n_joints
+    space = (lambda s: task_space(s, n)) if model_cfg.task_space else (lambda s: s)  # noqa: E731
+    normaliser = MinMaxNormaliser.fit([space(s) for s in train_seqs], n, shared=model_cfg.residual,
+                                      task_space=model_cfg.task_space)
+    norm = lambda seqs: [normaliser.normalise(space(s)).astype(np.float32) for s in seqs]  # noqa: E731
+    scheme = make_scheme(model_cfg.scheme, n)
     plane = np.random.default_rng([cfg.seed, 7]).uniform(  # 7: a stream of its own, apart from the goal dips'
         -cfg.height_shift_plane_mm, cfg.height_shift_plane_mm, (len(cfg.height_shifts_mm), len(train_seqs), 2))
-    train_seqs = train_seqs + [height_shifted(s, h, model_cfg.n_joints, cfg.height_shift_descent,
-                                              plane_mm=tuple(plane[i, j]))
+    train_seqs = train_seqs + [height_shifted(s, h, n, cfg.height_shift_descent, plane_mm=tuple(plane[i, j]))
                                for i, h in enumerate(cfg.height_shifts_mm) for j, s in enumerate(train_seqs)]
     train_seqs = train_seqs + [time_warped(s, r) for r in cfg.time_warps for s in train_seqs]
     tensors = lambda seqs, sources=None: model_tensors(  # noqa: E731
-        norm(seqs), scheme, model_cfg.n_joints, grid, model_cfg.goal, cfg.grid_phases,
+        norm(seqs), scheme, n, grid, model_cfg.goal, cfg.grid_phases,
         None if sources is None else norm(sources))
     sources = None
     if cfg.goal_dip_mm > 0:  # one dip per sequence, uniform in [0, goal_dip_mm]
         rng = np.random.default_rng(cfg.seed)
-        sources = [contact_lowered(s, rng.uniform(0, cfg.goal_dip_mm), model_cfg.n_joints) for s in train_seqs]
+        sources = [contact_lowered(s, rng.uniform(0, cfg.goal_dip_mm), n) for s in train_seqs]
     if cfg.goal_landing_dip_periods:  # one share per sequence, uniform in [0, 1]
         rng = np.random.default_rng([cfg.seed, 11])
-        sources = [landing_lowered(s, model_cfg.goal.period, model_cfg.n_joints, rng.uniform(),
+        sources = [landing_lowered(s, model_cfg.goal.period, n, rng.uniform(),
                                    cfg.goal_landing_dip_periods) for s in train_seqs]
     return LayerData(normaliser, tensors(train_seqs, sources), tensors(val_seqs),
                      hold_baseline_loss(norm(val_seqs), scheme, grid), train_ids, val_ids)
@@ -142,6 +145,9 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
     model = BilateralModel(model_cfg)
     train_data, val_data, hold = d.train, d.val, d.hold
     if labelled:
+        if model_cfg.task_space:
+            raise RunError(f"{layer_dir}: labelled sequences (DAgger's) are joint-space states; this layer works in "
+                           "the tip's task space")
         norm = d.normaliser.normalise
         train_data = concatenated(train_data, labelled_tensors([(norm(x), norm(f)) for x, f in labelled],
                                                                make_scheme(model_cfg.scheme, model_cfg.n_joints)))
@@ -225,10 +231,10 @@ def loss_figure(path: Path, history: list[dict], hold: float, title: str) -> Non
 
 
 def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_sizes: dict, residual: bool = False,
-                  upper_residual: bool = False):
+                  upper_residual: bool = False, upper_task_space: bool = False):
     """(name, ModelConfig, grid) for each layer a --model trains: one for a flat core, upper and lower for a
-    hierarchy. `residual` applies to every layer; `upper_residual` to a hierarchy's upper layer alone (its goals
-    reach the lower layer through each layer's own normaliser)."""
+    hierarchy. `residual` applies to every layer; `upper_residual` and `upper_task_space` to a hierarchy's upper
+    layer alone (its goals reach the lower layer through each layer's own normaliser and space)."""
     core = model if model in FLAT_CORES else "lstm"
     wrong = sorted(set(sizes) - set(DEFAULT_SIZES[core]))
     if wrong:
@@ -240,9 +246,12 @@ def layer_configs(model: str, scheme: str, n_joints: int, sizes: dict, upper_siz
         raise RunError(f"unknown --model {model!r}: expected one of {', '.join(FLAT_CORES + HIERARCHIES)}")
     if scheme not in ("f2fl", "fl2fl"):
         raise RunError(f"a {model} lower layer is F2FL or FL2FL (paper §III-B/C), got --scheme {scheme}")
+    if upper_task_space and (model != "prop1" or n_joints != 3):
+        raise RunError(f"--upper-task-space needs a Proposed I run (prop1) of the 3-joint arm, whose goals are "
+                       f"follower states; got --model {model} on {n_joints} joints")
     upper_scheme, grid = UPPER[model]
     upper = ModelConfig("lstm", upper_scheme, n_joints, DEFAULT_SIZES["lstm"] | upper_sizes,
-                        residual=residual or upper_residual)
+                        residual=residual or upper_residual, task_space=upper_task_space)
     lower = ModelConfig("lstm", scheme, n_joints, DEFAULT_SIZES["lstm"] | sizes, GOALS[model], residual)
     return {"upper": (upper, grid), "lower": (lower, 1)}
 
@@ -257,7 +266,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or "lower", only
     the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings` holds
     the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
-    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, angle_weight, lower_angle_weight,
+    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, upper_task_space, angle_weight,
+    lower_angle_weight,
     upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
     upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
     upper_height_shift_descent, upper_height_shift_plane_mm, lower_height_shifts_mm, upper_ensemble, lower_ensemble,
@@ -268,7 +278,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     sizes = {k: settings[k] for k in SIZE_KEYS if settings.get(k) is not None}
     upper_sizes = {"hidden": settings["upper_hidden"]} if settings.get("upper_hidden") is not None else {}
     layers = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes, bool(pick("residual", False)),
-                           bool(pick("upper_residual", False)))
+                           bool(pick("upper_residual", False)), bool(pick("upper_task_space", False)))
     members = {name: layer_names(settings, seed, name) for name in ("upper", "lower")}
     if member is not None and (layer not in members or not 0 <= member < len(members[layer])):
         raise RunError(f"member {member}: one of the layers 0 … {len(members.get(layer, [])) - 1} of an ensemble, "
