@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bilateral_il.cli import main
@@ -119,3 +120,36 @@ def test_bad_files(dataset, tmp_path):
     # an episode that does not exist
     r = bil("replay", str(dataset), "--episode", "7")
     assert r.returncode == 2 and "--episode 7" in r.stderr
+
+
+def test_passing_only_records_a_failed_demonstration_again(dataset, tmp_path, monkeypatch):
+    import bilateral_il.operator.collect as collecting
+    from bilateral_il.control import preset
+    from bilateral_il.data import load_dataset
+    from bilateral_il.evaluation.evaluate import demonstration_failure
+    from bilateral_il.operator import Task
+
+    tasks = [Task("write", "L", 1, paper_height_mm=h) for h in (40, 50)]
+    plain = load_dataset(dataset)  # the same request without the check
+    assert [demonstration_failure(t, e) for t, e in zip(tasks, plain)] == [None, None]  # a recorded L passes
+    bent = plain[0]
+    bent.meta["strokes_m"] = [(1.5 * np.array(s)).tolist() for s in bent.meta["strokes_m"]]  # other strokes meant
+    assert "Hausdorff" in demonstration_failure(tasks[0], bent)
+
+    reject_first = lambda task, ep: "no" if ep.meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0} else None  # noqa: E731
+    _, stats = collecting.collect(tasks, 1, 0, preset("sim"), tmp_path / "gated", progress=False, accept=reject_first)
+    assert stats["rejected_recordings"] == 1
+    gated = load_dataset(tmp_path / "gated")
+    assert [e.meta["seed"]["attempt"] for e in gated] == [1, 0]
+    assert gated[0].meta["style"] != plain[0].meta["style"]  # the next style of episode 0's generator
+    assert gated[1].meta["style"] == plain[1].meta["style"]  # episode 1 as without the check
+
+    monkeypatch.setattr(collecting, "MAX_ATTEMPTS", 2)
+    with pytest.raises(collecting.CollectError, match=r"write L at \{'paper_height_mm': 40\}: no demonstration passed "
+                                                      r"in 2 recordings \(episode 0; the last: always\)"):
+        collecting.collect(tasks, 1, 0, preset("sim"), tmp_path / "never", progress=False,
+                           accept=lambda task, ep: "always")
+    assert not (tmp_path / "never").exists()
+    assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--passing-only", "--quiet",
+                 "--out", str(tmp_path / "cli")]) == 0
+    assert load_dataset(tmp_path / "cli")[0].meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0}

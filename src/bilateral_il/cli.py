@@ -156,9 +156,12 @@ def cmd_collect(args) -> int:
             _checked("--tilts", check_range, "--tilts", a, TILT_RANGE_DEG, "deg")
         tasks = [Task("wipe", repetitions=reps, tilt_deg=a) for a in args.tilts]
     out = Path(args.out)
+    accept = None
+    if args.passing_only:
+        from .evaluation.evaluate import demonstration_failure as accept
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
                                  args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
-                                 args.dart_force_n, hand_overrides(args.rest_s, first))
+                                 args.dart_force_n, hand_overrides(args.rest_s, first), accept)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -583,6 +586,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Deviation (option): the speed of the first descent, from the hover pose to the first "
                           "touch [mm/s] (default: the other descents' 25 mm/s); a slower one lets a model that "
                           "predicts 0.4 s ahead overshoot the unseen paper by less")
+    col.add_argument("--passing-only", action="store_true",
+                     help="Deviation (option): keep only demonstrations that pass the task's judge against the "
+                          "operator's own strokes; a failed one (a lost stroke, a letter out of shape) is recorded "
+                          "again with the next style drawn, up to 10 times, as an operator repeats it")
     col.add_argument("--direct-teaching", action="store_true",
                      help="the hand moves the follower itself (gravity compensation only, no leader): a trajectory "
                           "for --drive-lower-with (the paper's experiment 3)")
@@ -908,7 +915,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
                          "upper-ens4+upper-e75, the best found so far, and Proposed I under it +goal-floor): paper, "
                          "residual, upper-task (the upper layers on the tool tip's state, not the joints'), dart, "
-                         "more-data, lower-x4, hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
+                         "more-data, lower-x4, passing-demos (a demonstration that fails the judge against its own "
+                         "strokes recorded again), hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "

@@ -55,6 +55,15 @@ def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
     return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
+def demonstration_failure(task: Task, episode) -> str | None:
+    """Why a recorded demonstration fails its task's judge against the operator's own strokes (its style's size,
+    slant and place), or None if it passes: the check of `bil collect --passing-only`."""
+    arrays = {"tip_pos_m": np.asarray(episode.sim["tip_pos"]),
+              "normal_force_n": np.asarray(episode.sim["normal_force"]).reshape(-1)}
+    verdict = judge(task, arrays, [np.asarray(s) for s in episode.meta["strokes_m"]])
+    return None if verdict["success"] else "; ".join(verdict["reasons"])
+
+
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
     strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""

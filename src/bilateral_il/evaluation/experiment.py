@@ -33,7 +33,7 @@ from ..operator import Task
 from ..operator.collect import collect, default_repetitions, hand_overrides
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
-from .evaluate import condition_key, evaluate
+from .evaluate import condition_key, demonstration_failure, evaluate
 from .select import select_upper
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
@@ -185,6 +185,9 @@ class Recipe:
     """Collect with the first descent at this speed (`bil collect --first-descent-mm-s`; None: 25 mm/s)."""
     lower_data_scale: int = 1
     """A hierarchy's lower layer trains on this many times the demonstrations of its upper layer."""
+    passing_demos: bool = False
+    """Collect only demonstrations that pass the judge against the operator's own strokes (`bil collect
+    --passing-only`)."""
     train: dict = field(default_factory=dict)
     """`bil train` options over the method's (residual, ar, upper_epochs, …)."""
     interpolate: bool = True
@@ -207,8 +210,8 @@ class Recipe:
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.hand, self.lower_data_scale, self.train,
-                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, {}, 1, {}, 0, 1, 1.0)
+        return (self.dart_force_n, self.data_scale, self.hand, self.lower_data_scale, self.passing_demos, self.train,
+                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, {}, 1, False, {}, 0, 1, 1.0)
 
     @property
     def hand(self) -> dict:
@@ -224,6 +227,8 @@ RECIPES = {
     "dart": Recipe(dart_force_n=0.3),
     "more-data": Recipe(data_scale=4),
     "lower-x4": Recipe(lower_data_scale=4),
+    # a demonstration that fails the judge against its own strokes is recorded again, as an operator repeats it
+    "passing-demos": Recipe(passing_demos=True),
     "hold": Recipe(interpolate=False),
     "measure-every-5": Recipe(upper_measure_every=5),
     # the goal at most 0.5 mm under the touching tip, as in the demonstrations: no slide as the pen lands
@@ -302,7 +307,8 @@ def recipe(name: str) -> Recipe:
                      rest_s=r.rest_s if r.rest_s is not None else out.rest_s,
                      first_descent_mm_s=r.first_descent_mm_s if r.first_descent_mm_s is not None
                      else out.first_descent_mm_s,
-                     lower_data_scale=out.lower_data_scale * r.lower_data_scale, train=out.train | r.train,
+                     lower_data_scale=out.lower_data_scale * r.lower_data_scale,
+                     passing_demos=out.passing_demos or r.passing_demos, train=out.train | r.train,
                      interpolate=out.interpolate and r.interpolate,
                      upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
                      goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
@@ -768,9 +774,10 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     datasets: dict[str, list] = {}
 
     def demonstrations(r: Recipe) -> tuple[Path, list | None]:
-        folder = "data" if (r.dart_force_n, r.data_scale, r.hand) == (0.0, 1, {}) else \
+        folder = "data" if (r.dart_force_n, r.data_scale, r.hand, r.passing_demos) == (0.0, 1, {}, False) else \
             f"data-dart{r.dart_force_n:g}-x{r.data_scale}" + ("" if r.rest_s is None else f"-rest{r.rest_s:g}") + \
-            ("" if r.first_descent_mm_s is None else f"-first{r.first_descent_mm_s:g}")
+            ("" if r.first_descent_mm_s is None else f"-first{r.first_descent_mm_s:g}") + \
+            ("-passing" if r.passing_demos else "")
         if lower_from is not None:
             return out / folder, None
         if folder not in datasets:
@@ -779,7 +786,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
-                        dart_force_n=r.dart_force_n, hand=r.hand)
+                        dart_force_n=r.dart_force_n, hand=r.hand,
+                        accept=demonstration_failure if r.passing_demos else None)
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 

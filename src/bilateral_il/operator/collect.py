@@ -60,25 +60,46 @@ def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info
     return from_recording(arrays, task_sentence(task), meta)
 
 
+MAX_ATTEMPTS = 10
+"""With an `accept` check: recordings per demonstration before collect gives up."""
+
+
+class CollectError(ValueError):
+    """A demonstration that could not be recorded as asked; the message names the condition."""
+
+
 def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Gains, out: Path, force: bool = False,
             sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False,
-            dart_force_n: float = 0.0, hand: dict | None = None):
-    """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out."""
+            dart_force_n: float = 0.0, hand: dict | None = None, accept=None):
+    """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out.
+    `accept(task, episode) -> str | None` (option): why a recording is no demonstration (None: it is one); a rejected
+    one is recorded again, with the next style drawn from the same episode's generator, up to MAX_ATTEMPTS times,
+    as an operator repeats a failed demonstration."""
     for task in tasks:
         check_reachable(task)
     children = np.random.SeedSequence(seed).spawn(len(tasks) * episodes_per_condition)
     jobs = [(task, k) for task in tasks for k in range(episodes_per_condition)]
-    episodes, sim_s, t0 = [], 0.0, time.perf_counter()
+    episodes, sim_s, rejected, t0 = [], 0.0, 0, time.perf_counter()
     bar = tqdm(jobs, desc="collect", unit="ep", disable=not progress)
     for i, (task, _) in enumerate(bar):
         rng = np.random.default_rng(children[i])
-        ep = record_episode(task, gains, rng, {"seed": seed, "episode": i}, sensor_noise_rad, direct_teaching,
-                            dart_force_n, hand)
+        for attempt in range(MAX_ATTEMPTS if accept else 1):
+            seed_info = {"seed": seed, "episode": i} | ({"attempt": attempt} if accept else {})
+            ep = record_episode(task, gains, rng, seed_info, sensor_noise_rad, direct_teaching, dart_force_n, hand)
+            sim_s += ep.duration_s
+            why = accept(task, ep) if accept else None
+            if why is None:
+                break
+            rejected += 1
+        else:
+            raise CollectError(f"{task_sentence(task)} at {condition_of(task)}: no demonstration passed in "
+                               f"{MAX_ATTEMPTS} recordings (episode {i}; the last: {why})")
         episodes.append(ep)
-        sim_s += ep.duration_s
-        bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x")
+        bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x",
+                        **({"rejected": rejected} if accept else {}))
     card = {"title": f"{task_sentence(tasks[0])}: bilateral demonstrations (simulated Touch rig)",
             "conditions": ", ".join(f"{k}={v:g}" for t in tasks for k, v in condition_of(t).items()),
             "seed": seed, "gains": asdict(gains), "episodes per condition": episodes_per_condition}
     info = write_episodes(out, episodes, force=force, card=card)
-    return info, {"episodes": len(episodes), "simulated_s": sim_s, "wall_s": time.perf_counter() - t0}
+    stats = {"episodes": len(episodes), "simulated_s": sim_s, "wall_s": time.perf_counter() - t0}
+    return info, stats | ({"rejected_recordings": rejected} if accept else {})
