@@ -131,12 +131,12 @@ def test_passing_only_records_a_failed_demonstration_again(dataset, tmp_path, mo
 
     tasks = [Task("write", "L", 1, paper_height_mm=h) for h in (40, 50)]
     plain = load_dataset(dataset)  # the same request without the check
-    assert [demonstration_failure(t, e) for t, e in zip(tasks, plain)] == [None, None]  # a recorded L passes
+    assert [demonstration_failure(e) for e in plain] == [None, None]  # a recorded L passes
     bent = plain[0]
     bent.meta["strokes_m"] = [(1.5 * np.array(s)).tolist() for s in bent.meta["strokes_m"]]  # other strokes meant
-    assert "Hausdorff" in demonstration_failure(tasks[0], bent)
+    assert "Hausdorff" in demonstration_failure(bent)
 
-    reject_first = lambda task, ep: "no" if ep.meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0} else None  # noqa: E731
+    reject_first = lambda ep: "no" if ep.meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0} else None  # noqa: E731
     _, stats = collecting.collect(tasks, 1, 0, preset("sim"), tmp_path / "gated", progress=False, accept=reject_first)
     assert stats["rejected_recordings"] == 1
     gated = load_dataset(tmp_path / "gated")
@@ -148,8 +148,22 @@ def test_passing_only_records_a_failed_demonstration_again(dataset, tmp_path, mo
     with pytest.raises(collecting.CollectError, match=r"write L at \{'paper_height_mm': 40\}: no demonstration passed "
                                                       r"in 2 recordings \(episode 0; the last: always\)"):
         collecting.collect(tasks, 1, 0, preset("sim"), tmp_path / "never", progress=False,
-                           accept=lambda task, ep: "always")
+                           accept=lambda ep: "always")
     assert not (tmp_path / "never").exists()
     assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--passing-only", "--quiet",
                  "--out", str(tmp_path / "cli")]) == 0
     assert load_dataset(tmp_path / "cli")[0].meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0}
+
+
+def test_dataset_judge_counts_passing_demonstrations(dataset, tmp_path, capsys):
+    assert main(["dataset", "judge", str(dataset)]) == 0
+    verdicts = json.loads(capsys.readouterr().out)
+    assert {k: (v["demonstrations"], v["passing"], v["failing"]) for k, v in verdicts.items()} == \
+        {"40": (1, 1, []), "50": (1, 1, [])}
+    assert all(0 < v["median_hausdorff_mm"] < 3.5 for v in verdicts.values())
+    assert main(["dataset", "judge", str(dataset), "--nominal"]) == 0  # the template a policy's trials meet
+    assert set(json.loads(capsys.readouterr().out)) == {"40", "50"}
+    files = sorted(str(p) for p in TUE.glob("*.mat"))[:1]
+    assert main(["dataset", "import", *files, "--out", str(tmp_path / "tue")]) == 0  # a real rig's: no ground truth
+    r = bil("dataset", "judge", str(tmp_path / "tue"))
+    assert r.returncode == 2 and "only simulated writing or wiping demonstrations can be judged" in r.stderr, r.stderr

@@ -249,6 +249,15 @@ def cmd_dataset(args) -> int:
         out = Path(args.out or f"{args.dataset}/plots/episode-{args.episode}.png")
         episode_figure(out, ep, ink, strokes, f"{args.dataset}: episode {args.episode} ({ep.task}, {ep.fps:g} Hz)")
         print(f"wrote {out}")
+    elif args.dataset_command == "judge":
+        from .evaluation.evaluate import judge_demonstrations
+
+        episodes = _dataset_error(load_dataset, args.dataset)
+        try:
+            verdicts = judge_demonstrations(episodes, args.nominal)
+        except ValueError as e:
+            raise UsageError(f"{args.dataset}: {e}") from None
+        print(json.dumps(verdicts, indent=2))
     elif args.dataset_command == "import":
         from .data.importers import import_file
 
@@ -623,6 +632,13 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("dataset")
     plot.add_argument("--episode", type=int, default=0)
     plot.add_argument("--out", help="PNG path (default DATASET/plots/episode-K.png)")
+    jd = ds_sub.add_parser("judge", help="judge each simulated demonstration as a trial is judged (JSON per condition)",
+                           description="Each demonstration's ink judged against the operator's own strokes (its "
+                                       "style's size, slant and place), or with --nominal against the template a "
+                                       "learned policy's trials are judged against: per condition, how many pass, "
+                                       "the letters' median Hausdorff and each failure's reasons.")
+    jd.add_argument("dataset")
+    jd.add_argument("--nominal", action="store_true", help="against the nominal template, not the operator's strokes")
     imp = ds_sub.add_parser("import", help="import CSV logs or TU/e MAT recordings (format from the suffix)",
                             description="Import real robots' logs into our dataset layout, keeping their sampling "
                                         "rate. CSV: one row per tick, columns time_s, follower_j1_pos, "
@@ -638,7 +654,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--format", choices=("hdf5",), default="hdf5")
     exp.add_argument("--out", required=True)
     exp.add_argument("--force", action="store_true")
-    for p_ in (info, plot, imp, exp):
+    for p_ in (info, plot, jd, imp, exp):
         p_.add_argument("--seed", type=int, default=0, help="random seed (export: the train/valid split)")
     ds.set_defaults(func=cmd_dataset)
 

@@ -55,13 +55,45 @@ def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
     return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
-def demonstration_failure(task: Task, episode) -> str | None:
-    """Why a recorded demonstration fails its task's judge against the operator's own strokes (its style's size,
-    slant and place), or None if it passes: the check of `bil collect --passing-only`."""
+def demonstration_verdict(episode, nominal: bool = False) -> dict:
+    """A simulated demonstration judged like a trial: against the operator's own strokes (its style's size, slant
+    and place), or with `nominal` against the template a learned policy's trials are judged against."""
+    meta = episode.meta
+    if meta.get("task_kind") not in ("write", "wipe") or "tip_pos" not in episode.sim:
+        raise ValueError("only simulated writing or wiping demonstrations can be judged (this episode has no "
+                         "task_kind or no observation.sim.tip_pos)")
+    task = Task(meta["task_kind"], meta.get("text") or "B", meta.get("repetitions") or 1, **meta["condition"])
+    strokes = make_operator(task, np.zeros(3))[1] if nominal else [np.asarray(s) for s in meta["strokes_m"]]
     arrays = {"tip_pos_m": np.asarray(episode.sim["tip_pos"]),
               "normal_force_n": np.asarray(episode.sim["normal_force"]).reshape(-1)}
-    verdict = judge(task, arrays, [np.asarray(s) for s in episode.meta["strokes_m"]])
+    return judge(task, arrays, strokes)
+
+
+def demonstration_failure(episode) -> str | None:
+    """Why a recorded demonstration fails the judge against the operator's own strokes, or None if it passes: the
+    check of `bil collect --passing-only`."""
+    verdict = demonstration_verdict(episode)
     return None if verdict["success"] else "; ".join(verdict["reasons"])
+
+
+def judge_demonstrations(episodes: list, nominal: bool = False) -> dict:
+    """`bil dataset judge`: per condition, how many demonstrations pass, their letters' median Hausdorff (writing)
+    and each failure's reasons."""
+    out: dict = {}
+    for i, episode in enumerate(episodes):
+        verdict = demonstration_verdict(episode, nominal)
+        row = out.setdefault(condition_key(episode.meta["condition"]), {"demonstrations": 0, "passing": 0,
+                                                                         "hausdorff_mm": [], "failing": []})
+        row["demonstrations"] += 1
+        row["passing"] += verdict["success"]
+        row["hausdorff_mm"] += [letter["hausdorff_mm"] for letter in verdict.get("letters", [])]
+        if not verdict["success"]:
+            row["failing"].append({"episode": i, "reasons": verdict["reasons"]})
+    for row in out.values():
+        hausdorff = row.pop("hausdorff_mm")
+        if hausdorff:
+            row["median_hausdorff_mm"] = round(float(np.median(hausdorff)), 2)
+    return out
 
 
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True):

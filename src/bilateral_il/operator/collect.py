@@ -72,7 +72,7 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
             sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False,
             dart_force_n: float = 0.0, hand: dict | None = None, accept=None):
     """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out.
-    `accept(task, episode) -> str | None` (option): why a recording is no demonstration (None: it is one); a rejected
+    `accept(episode) -> str | None` (option): why a recording is no demonstration (None: it is one); a rejected
     one is recorded again, with the next style drawn from the same episode's generator, up to MAX_ATTEMPTS times,
     as an operator repeats a failed demonstration."""
     for task in tasks:
@@ -87,7 +87,7 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
             seed_info = {"seed": seed, "episode": i} | ({"attempt": attempt} if accept else {})
             ep = record_episode(task, gains, rng, seed_info, sensor_noise_rad, direct_teaching, dart_force_n, hand)
             sim_s += ep.duration_s
-            why = accept(task, ep) if accept else None
+            why = accept(ep) if accept else None
             if why is None:
                 break
             rejected += 1
