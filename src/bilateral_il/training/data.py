@@ -24,35 +24,35 @@ def _need_arm(n_joints: int, what: str) -> None:
         raise ValueError(f"{what} need the 3-joint arm's kinematics, the data has {n_joints} joints")
 
 
-def task_space(s: np.ndarray, n_joints: int) -> np.ndarray:
-    """Each arm's state (θ, ω, τ per joint) as its tip's (position, velocity, force per axis x, y, z), in the same
-    interleaved layout: p = forward(θ) [m], v = J ω [m/s], and the force f [N] at the tip with τ = Jᵀ f (the
-    simulated arm's closed-form kinematics). s: (..., 9) one arm or (..., 18) both."""
+def _each_arm(s: np.ndarray, n_joints: int, convert) -> np.ndarray:
+    """s (..., 9) one arm or (..., 18) both, each arm's three interleaved channel triples (a, b, c) replaced by
+    convert(a, b, c)."""
     _need_arm(n_joints, "task-space states")
     s = np.asarray(s, float)
     out = s.copy()
     for first in range(0, s.shape[-1], 9):
-        q, w, tau = (s[..., first + k:first + 9:3] for k in range(3))
-        J = jacobian(q)
-        out[..., first:first + 9:3] = forward(q)
-        out[..., first + 1:first + 9:3] = (J @ w[..., None])[..., 0]
-        out[..., first + 2:first + 9:3] = np.linalg.solve(np.swapaxes(J, -1, -2), tau[..., None])[..., 0]
+        for k, part in enumerate(convert(*(s[..., first + k:first + 9:3] for k in range(3)))):
+            out[..., first + k:first + 9:3] = part
     return out
+
+
+def task_space(s: np.ndarray, n_joints: int) -> np.ndarray:
+    """Each arm's state (θ, ω, τ per joint) as its tip's (position, velocity, force per axis x, y, z), in the same
+    interleaved layout: p = forward(θ) [m], v = J ω [m/s], and the force f [N] at the tip with τ = Jᵀ f (the
+    simulated arm's closed-form kinematics). s: (..., 9) one arm or (..., 18) both."""
+    def tip(q, w, tau):
+        J = jacobian(q)
+        return forward(q), (J @ w[..., None])[..., 0], np.linalg.solve(np.swapaxes(J, -1, -2), tau[..., None])[..., 0]
+    return _each_arm(s, n_joints, tip)
 
 
 def joint_space(x: np.ndarray, n_joints: int) -> np.ndarray:
     """The inverse of `task_space`; ValueError where a tip lies out of the arm's reach."""
-    _need_arm(n_joints, "task-space states")
-    x = np.asarray(x, float)
-    out = x.copy()
-    for first in range(0, x.shape[-1], 9):
-        p, v, f = (x[..., first + k:first + 9:3] for k in range(3))
+    def joints(p, v, f):
         q = inverse(p)
         J = jacobian(q)
-        out[..., first:first + 9:3] = q
-        out[..., first + 1:first + 9:3] = np.linalg.solve(J, v[..., None])[..., 0]
-        out[..., first + 2:first + 9:3] = (np.swapaxes(J, -1, -2) @ f[..., None])[..., 0]
-    return out
+        return q, np.linalg.solve(J, v[..., None])[..., 0], (np.swapaxes(J, -1, -2) @ f[..., None])[..., 0]
+    return _each_arm(x, n_joints, joints)
 
 
 def time_warped(s: np.ndarray, rate: float) -> np.ndarray:
