@@ -19,7 +19,6 @@ import pyarrow.parquet as pq
 from bilateral_il.data.preprocess import MODEL_PERIOD_S
 from bilateral_il.runtime.autonomous import TICKS_PER_STEP
 from bilateral_il.runtime.policy import Policy
-from bilateral_il.sim import forward
 
 PEN_DOWN_N = 0.05
 AT_STEPS = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)  # a 1 kHz column at the model steps: each step's last tick
@@ -35,13 +34,12 @@ def replay(policy: Policy, follower: np.ndarray, leader: np.ndarray) -> tuple[np
     """The goal's tip (steps, 3) [m] at each model step (the step-t state is the one recorded after step t-1), and
     the largest difference between the commands given again and those recorded (the last tick of each step holds
     the step's command; float32 storage leaves about 1e-3)."""
-    angles, channels = policy._goal_angles, policy._goal_angle_channels  # the goal's θ entries, as the floor reads them
     policy.reset()
     tips, mismatch = [], 0.0
     for t in range(len(follower) // TICKS_PER_STEP):
         command = policy.step(follower[0] if t == 0 else follower[TICKS_PER_STEP * t - 1], t)
         mismatch = max(mismatch, float(np.abs(command - leader[TICKS_PER_STEP * t + TICKS_PER_STEP - 1]).max()))
-        tips.append(forward(policy.lower.norm.denormalise(policy._goal[angles], channels)))  # the goal as set
+        tips.append(policy.goal_tip())  # the goal as set
     return np.array(tips), mismatch
 
 

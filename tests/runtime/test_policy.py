@@ -90,12 +90,15 @@ def test_a_goal_floor_lifts_a_goal_under_the_touching_tip(prop1_run):
         policy.step(follower, 0)
         np.testing.assert_allclose(goal_tip(seen[-1]), [0.192, 0.012, expected_z], atol=1e-6)
         np.testing.assert_allclose(seen[-1][1::3], policy._goal[1::3])  # velocities and torques as set
+        np.testing.assert_allclose(policy.goal_tip(), [0.192, 0.012, 0.052], atol=1e-6)  # the goal as set, unfloored
     trajectory[:, 0::3] = inverse(np.array([0.192, 0.012, 0.068]))  # a lift: the goal above the tip stays
     lifting = Policy(prop1_run, drive_lower_with=trajectory, goal_floor_mm=0.5)
     lifting.step(follower, 0)
     np.testing.assert_allclose(goal_tip(lifting._goals_on_paper(follower)[0]), [0.192, 0.012, 0.068], atol=1e-6)
     with pytest.raises(PolicyError, match=">= 0 mm"):
         Policy(prop1_run, goal_floor_mm=-1.0)
+    with pytest.raises(PolicyError, match="with a goal set"):
+        Policy(prop1_run).goal_tip()  # no step yet
 
 
 def test_eval_can_select_checkpoints_of_the_upper_layer(prop1_run, tmp_path):

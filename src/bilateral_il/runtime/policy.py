@@ -183,6 +183,13 @@ class Policy:
         # may have been fit on different data), averaged over the upper layers
         self._goals = [np.mean([g[k] for g in goals], axis=0) for k in range(len(self.lowers))]
 
+    def goal_tip(self) -> np.ndarray:
+        """The tool tip [m] at the joint angles of the goal now set (Proposed I on the 3-joint arm; the first lower
+        layer's copy, before any goal floor)."""
+        if self._goals is None or self.goal.kind != "state" or self.n != 3:
+            raise PolicyError("goal_tip needs a Proposed I policy of the 3-joint arm with a goal set (after a step)")
+        return forward(self.lower.norm.denormalise(self._goals[0][self._goal_angles], self._goal_angle_channels))
+
     def _goals_on_paper(self, follower_state: np.ndarray) -> list[np.ndarray]:
         """The goals with their tip raised to `goal_floor_mm` under the follower's tip while the pen touches."""
         q, tau = follower_state[0::3], follower_state[2::3]
@@ -192,8 +199,7 @@ class Policy:
             return self._goals
         if force_z < CONTACT_FORCE_N:
             return self._goals
-        angles, angle_channels = self._goal_angles, self._goal_angle_channels
-        goal_tip = forward(self.lower.norm.denormalise(self._goals[0][angles], angle_channels))
+        goal_tip = self.goal_tip()
         floor_z = forward(q)[2] - 1e-3 * self.goal_floor_mm
         if goal_tip[2] >= floor_z:
             return self._goals
@@ -201,6 +207,7 @@ class Policy:
             raised = inverse(np.array([goal_tip[0], goal_tip[1], floor_z]))  # joint angles in rad
         except ValueError:  # out of reach: leave the goal as set
             return self._goals
+        angles, angle_channels = self._goal_angles, self._goal_angle_channels
         out = []
         for lower, goal in zip(self.lowers, self._goals):
             goal = goal.copy()
