@@ -163,6 +163,10 @@ def test_dataset_judge_counts_passing_demonstrations(dataset, tmp_path, capsys):
     assert all(0 < v["median_hausdorff_mm"] < 3.5 for v in verdicts.values())
     assert main(["dataset", "judge", str(dataset), "--nominal"]) == 0  # the template a policy's trials meet
     assert set(json.loads(capsys.readouterr().out)) == {"40", "50"}
+    assert main(["dataset", "judge", str(dataset), "--leader"]) == 0  # the leader's path: no tracking error in it
+    leader = json.loads(capsys.readouterr().out)
+    assert all(leader[k]["passing"] == 1 and leader[k]["median_hausdorff_mm"] < verdicts[k]["median_hausdorff_mm"]
+               for k in verdicts), (leader, verdicts)
     files = sorted(str(p) for p in TUE.glob("*.mat"))[:1]
     assert main(["dataset", "import", *files, "--out", str(tmp_path / "tue")]) == 0  # a real rig's: no ground truth
     r = bil("dataset", "judge", str(tmp_path / "tue"))

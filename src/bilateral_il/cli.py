@@ -254,7 +254,7 @@ def cmd_dataset(args) -> int:
 
         episodes = _dataset_error(load_dataset, args.dataset)
         try:
-            verdicts = judge_demonstrations(episodes, args.nominal)
+            verdicts = judge_demonstrations(episodes, args.nominal, args.leader)
         except ValueError as e:
             raise UsageError(f"{args.dataset}: {e}") from None
         print(json.dumps(verdicts, indent=2))
@@ -639,6 +639,10 @@ def build_parser() -> argparse.ArgumentParser:
                                        "the letters' median Hausdorff and each failure's reasons.")
     jd.add_argument("dataset")
     jd.add_argument("--nominal", action="store_true", help="against the nominal template, not the operator's strokes")
+    jd.add_argument("--leader", action="store_true",
+                    help="judge the leader's path (the tip where the leader's angles put the arm, pen down where the "
+                         "follower's touches) instead of the follower's ink: the operator's drawing without the "
+                         "teleoperation's tracking error")
     imp = ds_sub.add_parser("import", help="import CSV logs or TU/e MAT recordings (format from the suffix)",
                             description="Import real robots' logs into our dataset layout, keeping their sampling "
                                         "rate. CSV: one row per tick, columns time_s, follower_j1_pos, "

@@ -17,7 +17,7 @@ from ..operator import OperatorStyle, Task, make_operator
 from ..operator.plan import writing_letters
 from ..runtime.autonomous import Perturbation, run_autonomous
 from ..runtime.policy import Policy, PolicyError
-from ..sim import inverse
+from ..sim import forward, inverse
 from ..tasks import judge_wiping, judge_writing
 from .plots import ink_figure
 
@@ -55,16 +55,18 @@ def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
     return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
-def demonstration_verdict(episode, nominal: bool = False) -> dict:
+def demonstration_verdict(episode, nominal: bool = False, leader: bool = False) -> dict:
     """A simulated demonstration judged like a trial: against the operator's own strokes (its style's size, slant
-    and place), or with `nominal` against the template a learned policy's trials are judged against."""
+    and place), or with `nominal` against the template a learned policy's trials are judged against. `leader`: the
+    leader's path instead of the follower's ink, the tip where the leader's angles put the arm (pen down where the
+    follower's touches), which tells the operator's drawing from the teleoperation's tracking."""
     meta = episode.meta
     if meta.get("task_kind") not in ("write", "wipe") or "tip_pos" not in episode.sim:
         raise ValueError("only simulated writing or wiping demonstrations can be judged (this episode has no "
                          "task_kind or no observation.sim.tip_pos)")
     task = Task(meta["task_kind"], meta.get("text") or "B", meta.get("repetitions") or 1, **meta["condition"])
     strokes = make_operator(task, np.zeros(3))[1] if nominal else [np.asarray(s) for s in meta["strokes_m"]]
-    arrays = {"tip_pos_m": np.asarray(episode.sim["tip_pos"]),
+    arrays = {"tip_pos_m": forward(episode.leader[:, 0::3]) if leader else np.asarray(episode.sim["tip_pos"]),
               "normal_force_n": np.asarray(episode.sim["normal_force"]).reshape(-1)}
     return judge(task, arrays, strokes)
 
@@ -76,12 +78,12 @@ def demonstration_failure(episode) -> str | None:
     return None if verdict["success"] else "; ".join(verdict["reasons"])
 
 
-def judge_demonstrations(episodes: list, nominal: bool = False) -> dict:
+def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = False) -> dict:
     """`bil dataset judge`: per condition, how many demonstrations pass, their letters' median Hausdorff (writing)
-    and each failure's reasons."""
+    and each failure's reasons (`leader`: of the leader's path, see demonstration_verdict)."""
     out: dict = {}
     for i, episode in enumerate(episodes):
-        verdict = demonstration_verdict(episode, nominal)
+        verdict = demonstration_verdict(episode, nominal, leader)
         row = out.setdefault(condition_key(episode.meta["condition"]), {"demonstrations": 0, "passing": 0,
                                                                          "hausdorff_mm": [], "failing": []})
         row["demonstrations"] += 1
