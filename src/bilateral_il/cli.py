@@ -827,7 +827,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower state drives a hierarchy's "
                                                "lower layer in place of its upper layer (experiment 3)")
     ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
-    ev.add_argument("--gains", default="sim", choices=("sim", "paper"))
+    ev.add_argument("--gains", default="sim", choices=("sim", "paper", "stiff"),
+                    help="the follower's gain preset in autonomous operation (default sim, as recorded; stiff: "
+                         "deviation, omega_n 30 rad/s, the follower closer to the commanded path)")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--out", required=True)
     ev.add_argument("--force", action="store_true")

@@ -29,6 +29,8 @@ def test_presets_match_the_spec():
     s = PRESETS["sim"]
     assert (s.kp, s.kd, s.kf, s.g_pd, s.g_dis, s.g_reac) == (400, 40, 1, 100, 100, 100)
     assert s.control_period_s == 1e-3
+    stiff = PRESETS["stiff"]  # the run-time deviation: omega_n 30 rad/s, critically damped, the sim's observers
+    assert (stiff.kp, stiff.kd) == (30.0**2, 2 * 30.0) and (stiff.kf, stiff.g_dis) == (s.kf, s.g_dis)
 
 
 def test_gains_reject_bad_values():
@@ -37,7 +39,7 @@ def test_gains_reject_bad_values():
     with pytest.raises(ValueError, match="kf"):
         Gains(400, 40, -1, 100, 100, 100)
     with pytest.raises(ValueError, match="unknown gain preset"):
-        preset("stiff")
+        preset("soft")
 
 
 def test_four_channel_law_equal_inertias_is_spec_3_1():

@@ -45,6 +45,9 @@ PRESETS: dict[str, Gains] = {
     "paper": Gains(kp=121.0, kd=22.0, kf=1.0, g_pd=40.0, g_dis=40.0, g_reac=40.0),
     # The sim default (spec §5.1): ω_n = 20 rad/s, ζ = 1; 0.7 mm ink error on a 2 cm circle in the prototype.
     "sim": Gains(kp=400.0, kd=40.0, kf=1.0, g_pd=100.0, g_dis=100.0, g_reac=100.0),
+    # Deviation, for autonomous operation (`bil eval --gains stiff`): ω_n = 30 rad/s, ζ = 1, so the follower keeps
+    # closer to the commanded path. Not for recording: the scripted operator is tuned to the sim preset's feel.
+    "stiff": Gains(kp=900.0, kd=60.0, kf=1.0, g_pd=100.0, g_dis=100.0, g_reac=100.0),
 }
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -178,6 +179,6 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
               "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm,
-              "interpolate": interpolate}
+              "interpolate": interpolate, "gains": asdict(gains)}
     write_json(out / "eval_info.json", result)
     return result
