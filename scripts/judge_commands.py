@@ -1,0 +1,56 @@
+"""Each writing trial of a `bil eval` folder judged twice: the follower's ink (as the evaluation judged it) and the
+commanded path, the tip where the policy's leader commands put the arm (forward kinematics of the commanded angles,
+pen down where the follower's touches). A trial whose commanded path passes and whose ink fails was lost by the
+follower's tracking of good commands, not by the policy; `bil dataset judge --leader` is the same split for
+demonstrations.
+
+    python scripts/judge_commands.py EVAL_DIR [EVAL_DIR ...]
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from bilateral_il.evaluation.evaluate import judge, run_task
+from bilateral_il.operator import Task
+from bilateral_il.sim import forward
+
+
+def column(table, name: str) -> np.ndarray:
+    values = table.column(name).combine_chunks()
+    values = values.flatten() if hasattr(values, "flatten") else values
+    return np.asarray(values.to_numpy(), float).reshape(table.num_rows, -1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("eval_dirs", nargs="+", type=Path, help="`bil eval` output folders (eval_info.json, episodes/)")
+    args = ap.parse_args()
+    for eval_dir in args.eval_dirs:
+        info = json.loads((eval_dir / "eval_info.json").read_text())
+        task_info = run_task(Path(info["run"]))
+        if task_info["kind"] != "write":
+            raise SystemExit(f"{eval_dir}: a wiping run; this script judges writing")
+        rows: dict[float, list] = {}
+        for path in sorted((eval_dir / "episodes").glob("*.parquet")):
+            table = pq.read_table(path)
+            meta = json.loads(table.schema.metadata[b"meta"])
+            strokes = [np.asarray(s) for s in json.loads(table.schema.metadata[b"strokes_m"])]
+            task = Task("write", task_info.get("text") or "B", task_info.get("repetitions") or 1, **meta["condition"])
+            force = column(table, "normal_force_n").reshape(-1)
+            verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes)
+                        for tip in (column(table, "tip_pos_m"), forward(column(table, "action")[:, 0::3]))]
+            worst = [max(letter["hausdorff_mm"] for letter in v["letters"]) for v in verdicts]
+            rows.setdefault(meta["condition"]["paper_height_mm"], []).append([v["success"] for v in verdicts] + worst)
+        print(eval_dir)
+        for height in sorted(rows, reverse=True):
+            r = np.array(rows[height], float)
+            print(f"  {height:g} mm: ink passes {int(r[:, 0].sum())} of {len(r)}, the commanded path {int(r[:, 1].sum())}; "
+                  f"worst letter's Hausdorff (median) ink {np.median(r[:, 2]):.2f} mm, commanded {np.median(r[:, 3]):.2f} mm")
+
+
+if __name__ == "__main__":
+    main()
