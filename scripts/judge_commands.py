@@ -50,6 +50,9 @@ def main() -> None:
             r = np.array(rows[height], float)
             print(f"  {height:g} mm: ink passes {int(r[:, 0].sum())} of {len(r)}, the commanded path {int(r[:, 1].sum())}; "
                   f"worst letter's Hausdorff (median) ink {np.median(r[:, 2]):.2f} mm, commanded {np.median(r[:, 3]):.2f} mm")
+        r = np.concatenate([np.array(v, float) for v in rows.values()])
+        lost = r[:, 0] == 0
+        print(f"  trials whose ink fails: {int(lost.sum())}, whose commanded path passes: {int(r[lost, 1].sum())}")
 
 
 if __name__ == "__main__":
