@@ -13,16 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
+from closed_loop_goals import column  # the scripts' folder is on the path when run as `python scripts/...`
 
-from bilateral_il.evaluation.evaluate import judge, run_task
-from bilateral_il.operator import Task
+from bilateral_il.evaluation.evaluate import judge, run_task, trial_task
 from bilateral_il.sim import forward
-
-
-def column(table, name: str) -> np.ndarray:
-    values = table.column(name).combine_chunks()
-    values = values.flatten() if hasattr(values, "flatten") else values
-    return np.asarray(values.to_numpy(), float).reshape(table.num_rows, -1)
 
 
 def main() -> None:
@@ -39,7 +33,7 @@ def main() -> None:
             table = pq.read_table(path)
             meta = json.loads(table.schema.metadata[b"meta"])
             strokes = [np.asarray(s) for s in json.loads(table.schema.metadata[b"strokes_m"])]
-            task = Task("write", task_info.get("text") or "B", task_info.get("repetitions") or 1, **meta["condition"])
+            task = trial_task(task_info, meta["condition"])
             force = column(table, "normal_force_n").reshape(-1)
             verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes)
                         for tip in (column(table, "tip_pos_m"), forward(column(table, "action")[:, 0::3]))]

@@ -34,6 +34,11 @@ def run_task(run: Path) -> dict:
     return info
 
 
+def trial_task(info: dict, condition: dict) -> Task:
+    """The task a trial of `info`'s run (run_task) performs at this condition."""
+    return Task(info["kind"], info.get("text") or "B", info.get("repetitions") or 1, **condition)
+
+
 def condition_key(condition: dict) -> str:
     return f"{next(iter(condition.values())):g}"
 
@@ -102,7 +107,7 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
     strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""
-    task = Task(info["kind"], info.get("text") or "B", info.get("repetitions") or 1, **condition)
+    task = trial_task(info, condition)
     operator, strokes = make_operator(task, np.zeros(3))
     q0 = inverse(operator.start_position_m)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, info["duration_s"], Perturbation.sample(rng), rng,
