@@ -7,7 +7,8 @@ import pytest
 
 from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
-                                               _hierarchy_claims, run_experiment, selected_checkpoints)
+                                               _hierarchy_claims, recipe_settings, run_experiment,
+                                               selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -116,6 +117,9 @@ def test_recipes_combine():
     assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
     assert recipe("upper-ens8+upper-e50").train == {"upper_ensemble": 8}
     assert recipe("upper-ens8+upper-e50").upper_epoch_scale == 0.5
+    prop1 = EXPERIMENTS["write-b"].methods("core")[0]  # eight upper layers at 100 of quick's 400 epochs
+    eight = recipe_settings(prop1, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("upper-ens8+upper-e25"))
+    assert (eight["upper_ensemble"], eight["upper_epochs"]) == (8, 100)
     angles = recipe(FOUND_RECIPE + "+upper-angle-noise").train  # the later recipe's settings win
     assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
     descent = recipe("upper-shift+upper-shift-descent")

@@ -268,6 +268,7 @@ RECIPES = {
     "upper-e75": Recipe(upper_epoch_scale=0.75),
     "upper-e50": Recipe(upper_epoch_scale=0.5),
     "upper-e45": Recipe(upper_epoch_scale=0.45),
+    "upper-e25": Recipe(upper_epoch_scale=0.25),  # with upper-ens8: eight upper layers in the time of four at 180
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
     # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
