@@ -70,7 +70,8 @@ def demonstration_verdict(episode, nominal: bool = False, leader: bool = False) 
     if meta.get("task_kind") not in ("write", "wipe") or "tip_pos" not in episode.sim:
         raise ValueError("only simulated writing or wiping demonstrations can be judged (this episode has no "
                          "task_kind or no observation.sim.tip_pos)")
-    task = Task(meta["task_kind"], meta.get("text") or "B", meta.get("repetitions") or 1, **meta["condition"])
+    task = trial_task({"kind": meta["task_kind"], "text": meta.get("text"), "repetitions": meta.get("repetitions")},
+                      meta["condition"])  # a demonstration is judged as a trial of its task
     strokes = make_operator(task, np.zeros(3))[1] if nominal else [np.asarray(s) for s in meta["strokes_m"]]
     arrays = {"tip_pos_m": forward(episode.leader[:, 0::3]) if leader else np.asarray(episode.sim["tip_pos"]),
               "normal_force_n": np.asarray(episode.sim["normal_force"]).reshape(-1)}
