@@ -37,6 +37,21 @@ def test_each_core_trains_into_a_run_folder(data, tmp_path, model, scheme, capsy
         assert (run / f).exists(), f
 
 
+def test_lower_chunk_chunks_the_lower_layer_alone(data, tmp_path, capsys):
+    """--lower-chunk sets the lower layer's truncated-BPTT chunk; the upper layer keeps --chunk (default: whole
+    sequences)."""
+    common = ["train", "--data", str(data), "--model", "prop1", "--epochs", "1", "--hidden", "4", "--upper-hidden", "4",
+              "--quiet"]
+    chunk = lambda run, layer: json.loads((run / layer / "config.json").read_text())["train"]["chunk"]  # noqa: E731
+    assert main([*common, "--lower-chunk", "100", "--out", str(tmp_path / "a")]) == 0
+    assert (chunk(tmp_path / "a", "lower"), chunk(tmp_path / "a", "upper")) == (100, None)
+    assert main([*common, "--chunk", "50", "--lower-chunk", "100", "--out", str(tmp_path / "b")]) == 0
+    assert (chunk(tmp_path / "b", "lower"), chunk(tmp_path / "b", "upper")) == (100, 50)
+    assert main([*common, "--chunk", "50", "--out", str(tmp_path / "c")]) == 0
+    assert (chunk(tmp_path / "c", "lower"), chunk(tmp_path / "c", "upper")) == (50, 50)
+    capsys.readouterr()
+
+
 def test_hierarchy_layers_share_a_run_and_a_lower_layer_can_be_reused(data, tmp_path, capsys):
     run = tmp_path / "p2"
     common = ["--data", str(data), "--model", "prop2", "--scheme", "f2fl", "--epochs", "1", "--hidden", "16",

@@ -280,7 +280,8 @@ def cmd_dataset(args) -> int:
 TRAIN_SIZE_FLAGS = {"hidden": int, "layers": int, "fast": int, "slow": int, "tau_fast": float, "tau_slow": float,
                     "modules": int}
 TRAIN_OPTIONS = ("ar", "upper_ar", "epochs", "upper_epochs", "lr", "batch_size", "upper_batch_size", "chunk",
-                 "checkpoint_every", "val_fraction", "residual", "upper_residual", "upper_task_space", "angle_weight",
+                 "lower_chunk", "checkpoint_every", "val_fraction", "residual", "upper_residual", "upper_task_space",
+                 "angle_weight",
                  "lower_angle_weight", "upper_hidden", "io_to_io", "upper_grid_phases", "goal_noise", "lower_goal_dip_mm",
                  "lower_goal_landing_dip_periods", "lower_input_noise", "upper_input_noise", "upper_velocity_noise",
                  "upper_torque_noise", "upper_time_warps", "upper_height_shifts_mm", "upper_height_shift_descent",
@@ -683,7 +684,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--batch-size", type=_positive_int, default=None, help="sequences per batch (default 16)")
     tr.add_argument("--upper-batch-size", type=_positive_int, default=None,
                     help="sequences per batch of a hierarchy's upper layer (default --batch-size)")
-    tr.add_argument("--chunk", type=_positive_int, default=None, help="truncated-BPTT chunk in model steps")
+    tr.add_argument("--chunk", type=_positive_int, default=None,
+                    help="truncated-BPTT chunk in model steps: one Adam update per chunk, the state carried on "
+                         "(default: back-propagate through each whole sequence)")
+    tr.add_argument("--lower-chunk", type=_positive_int, default=None,
+                    help="deviation from the paper (option): --chunk for a hierarchy's lower layer alone (100: "
+                         "about 13 updates per 27-s sequence instead of one, in less time per epoch)")
     tr.add_argument("--checkpoint-every", type=_positive_int, default=None, help="epochs (default 10)")
     tr.add_argument("--val-fraction", type=float, default=None, help="validation episodes share (default 0.2)")
     for flag, kind in TRAIN_SIZE_FLAGS.items():
@@ -939,7 +945,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "residual, upper-task (the upper layers on the tool tip's state, not the joints'), dart, "
                          "more-data, lower-x4, passing-demos (a demonstration that fails the judge against its own "
                          "strokes recorded again), hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
-                         "lower-aw, upper-noise, upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
+                         "lower-aw, lower-tbptt (the lower layer's BPTT truncated to 100 steps), upper-noise, "
+                         "upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
                          "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
                          "goal-dip (the lower layer on goals moved up to 10 mm under the paper), landing-dip (the "

@@ -104,6 +104,7 @@ def test_recipes_combine():
     lower = recipe("lower-x4+lower-aw")
     assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
     assert not lower.run_time_only and not recipe("dagger").run_time_only
+    assert recipe("lower-aw+lower-tbptt").train == {"lower_angle_weight": 10.0, "lower_chunk": 100}
     rest = recipe("long-rest+lower-x4")
     assert rest.rest_s == 2.5 and rest.lower_data_scale == 4 and not rest.run_time_only and recipe("paper").rest_s is None
     landing = recipe("long-rest+slow-landing")

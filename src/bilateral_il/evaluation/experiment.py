@@ -251,6 +251,8 @@ RECIPES = {
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
     "angle-weight": Recipe(train={"angle_weight": 10.0}),
     "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
+    # truncated BPTT for the lower layer: an update per 2 s of sequence, not per whole sequence
+    "lower-tbptt": Recipe(train={"lower_chunk": 100}),
     "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
     # after upper-shift in a combination: the shifted sequences start from the hover pose, as a held-out height does
     "upper-shift-descent": Recipe(train={"upper_height_shift_descent": True}),

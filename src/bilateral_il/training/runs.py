@@ -266,7 +266,7 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or "lower", only
     the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings` holds
     the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
-    upper_batch_size, chunk, checkpoint_every, val_fraction, residual, upper_residual, upper_task_space, angle_weight,
+    upper_batch_size, chunk, lower_chunk, checkpoint_every, val_fraction, residual, upper_residual, upper_task_space, angle_weight,
     lower_angle_weight,
     upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
     upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
@@ -306,10 +306,11 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
                       "goal_dip_mm": pick("lower_goal_dip_mm") or 0.0,
                       "goal_landing_dip_periods": pick("lower_goal_landing_dip_periods") or 0,
                       "height_shifts_mm": tuple(pick("lower_height_shifts_mm") or ()),
-                      "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0}}.get(name, {})
+                      "angle_weight": pick("lower_angle_weight") or pick("angle_weight") or 1.0,
+                      "chunk": pick("lower_chunk") or pick("chunk")}}.get(name, {})
         cfg = TrainConfig(**({"epochs": epochs, "ar": ar, "batch_size": pick("batch_size") or 16,
-                              "angle_weight": pick("angle_weight") or 1.0} | per_layer),
-                          lr=pick("lr") or 3e-3, chunk=pick("chunk"), checkpoint_every=pick("checkpoint_every") or 10,
+                              "angle_weight": pick("angle_weight") or 1.0, "chunk": pick("chunk")} | per_layer),
+                          lr=pick("lr") or 3e-3, checkpoint_every=pick("checkpoint_every") or 10,
                           seed=seed, val_fraction=pick("val_fraction") or 0.2)
         # an ensemble: its members differ only in their seed
         for k, folder in enumerate(members.get(name, [name])):
