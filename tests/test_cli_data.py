@@ -152,7 +152,10 @@ def test_passing_only_records_a_failed_demonstration_again(dataset, tmp_path, mo
     assert not (tmp_path / "never").exists()
     assert main(["collect", "--text", "L", "--heights", "45", "--repetitions", "1", "--passing-only", "--quiet",
                  "--out", str(tmp_path / "cli")]) == 0
-    assert load_dataset(tmp_path / "cli")[0].meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0}
+    recorded = load_dataset(tmp_path / "cli")[0].meta
+    assert recorded["seed"] == {"seed": 0, "episode": 0, "attempt": 0}
+    import mujoco  # a MuJoCo release can move the contacts: each demonstration names the one it was recorded with
+    assert recorded["physics"] == f"MuJoCo {mujoco.__version__}"
 
 
 def test_dataset_judge_counts_passing_demonstrations(dataset, tmp_path, capsys):

@@ -13,6 +13,7 @@ from tqdm import tqdm
 from .. import __version__
 from ..control import Gains
 from ..data import Episode, from_recording, write_episodes
+from ..sim import PHYSICS
 from .demonstration import Task, check_reachable, demonstrate, operator_config
 from .style import OperatorStyle
 
@@ -55,6 +56,7 @@ def record_episode(task: Task, gains: Gains, rng: np.random.Generator, seed_info
             "first_descend_speed_m_s": cfg.first_descend_speed_m_s or cfg.descend_speed_m_s,
             "felt_surface_w_m": operator.surface_w,
             "strokes_m": [np.round(s, 6).tolist() for s in strokes], "software": f"bilateral-il {__version__}",
+            "physics": PHYSICS,
             "source": "simulator", "robot_type": "touch_3dof_sim",
             "teaching": "direct (follower moved by hand; no leader, action is zero)" if direct_teaching else "4ch bilateral"}
     return from_recording(arrays, task_sentence(task), meta)

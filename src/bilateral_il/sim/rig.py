@@ -15,6 +15,8 @@ from ..control import AutonomousController, BilateralController, Gains, GravityC
 from .identify import identify_arm
 from .scene import LEADER_OFFSET_M, START_POSE_RAD, SceneConfig, build_model
 
+PHYSICS = f"MuJoCo {mujoco.__version__}"  # recorded with each demonstration: a release can move the contacts
+
 ENCODER_RESOLUTION_RAD = 4e-4  # Touch: 0.055 mm at a 0.13 m radius (spec §2.2)
 _CONTACT_TYPES = (mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS, mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL,
                   mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC)
