@@ -266,8 +266,8 @@ def train_run(run: Path, episodes: list[Episode], model: str, scheme: str, setti
     one of them; the lower one possibly copied from another run; with `member` k and `layer` "upper" or "lower", only
     the k-th layer of that ensemble, and the caller writes the manifest once every member is trained). `settings` holds
     the training options and sizes by their flag names (ar, upper_ar, epochs, upper_epochs, lr, batch_size,
-    upper_batch_size, chunk, lower_chunk, checkpoint_every, val_fraction, residual, upper_residual, upper_task_space, angle_weight,
-    lower_angle_weight,
+    upper_batch_size, chunk, lower_chunk, checkpoint_every, val_fraction, residual, upper_residual, upper_task_space,
+    angle_weight, lower_angle_weight,
     upper_grid_phases, goal_noise, lower_goal_dip_mm, lower_goal_landing_dip_periods, lower_input_noise,
     upper_input_noise, upper_velocity_noise, upper_torque_noise, upper_time_warps, upper_height_shifts_mm,
     upper_height_shift_descent, upper_height_shift_plane_mm, lower_height_shifts_mm, upper_ensemble, lower_ensemble,
