@@ -689,7 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: back-propagate through each whole sequence)")
     tr.add_argument("--lower-chunk", type=_positive_int, default=None,
                     help="deviation from the paper (option): --chunk for a hierarchy's lower layer alone (100: "
-                         "13 Adam updates per 27-s sequence of the writing B's instead of one)")
+                         "about 14 Adam updates per 28-s sequence of the writing B's instead of one)")
     tr.add_argument("--checkpoint-every", type=_positive_int, default=None, help="epochs (default 10)")
     tr.add_argument("--val-fraction", type=float, default=None, help="validation episodes share (default 0.2)")
     for flag, kind in TRAIN_SIZE_FLAGS.items():
