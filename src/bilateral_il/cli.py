@@ -389,11 +389,15 @@ def cmd_tune(args) -> int:
 def cmd_eval(args) -> int:
     from .control import preset
     from .evaluation.evaluate import evaluate
+    from .runtime.autonomous import MAX_HORIZONTAL_LAG_MS
     from .runtime.policy import PolicyError
     from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
 
     if (args.heights is None) == (args.tilts is None):
         raise UsageError("give exactly one of --heights MM,... and --tilts DEG,...")
+    if not 0.0 <= args.horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
+        raise UsageError(f"--horizontal-lag-ms {args.horizontal_lag_ms:g} is out of range: valid is 0 to "
+                         f"{MAX_HORIZONTAL_LAG_MS:g} ms")
     if args.heights is not None:
         for h in args.heights:
             _checked("--heights", check_range, "--heights", h, PAPER_HEIGHT_RANGE_MM, "mm")
@@ -414,7 +418,8 @@ def cmd_eval(args) -> int:
     try:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
                           not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint,
-                          upper_measure_every=args.upper_measure_every, goal_floor_mm=args.goal_floor_mm)
+                          upper_measure_every=args.upper_measure_every, goal_floor_mm=args.goal_floor_mm,
+                          horizontal_lag_ms=args.horizontal_lag_ms)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -833,6 +838,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower state drives a hierarchy's "
                                                "lower layer in place of its upper layer (experiment 3)")
     ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
+    ev.add_argument("--horizontal-lag-ms", type=float, default=0.0, metavar="MS",
+                    help="deviation from the paper (option): the angles sent put the tip where the prediction of MS "
+                         "ms earlier put it horizontally, at the present prediction's height; velocities and torques "
+                         "as predicted (default 0: the prediction as it is, as in the paper; 40 tightens the "
+                         "follower's ink, see docs/closed-loop.md)")
     ev.add_argument("--gains", default="sim", choices=("sim", "paper", "stiff"),
                     help="the follower's gain preset in autonomous operation (default sim, as recorded; stiff: "
                          "deviation, omega_n 30 rad/s, the follower closer to the commanded path)")
@@ -941,10 +951,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
-                         "upper-ens4+upper-e75, the best found so far, and Proposed I under it +goal-floor): paper, "
+                         "upper-ens4+upper-e75, the best found so far, and Proposed I under it +goal-floor+horizontal-lag): "
+                         "paper, "
                          "residual, upper-task (the upper layers on the tool tip's state, not the joints'), dart, "
                          "more-data, lower-x4, passing-demos (a demonstration that fails the judge against its own "
-                         "strokes recorded again), hold, lower-ar5, upper-ar1, upper-b8, angle-weight, "
+                         "strokes recorded again), hold, horizontal-lag (run time: the tip's horizontal command 40 ms "
+                         "behind the prediction), lower-ar5, upper-ar1, upper-b8, angle-weight, "
                          "lower-aw, lower-tbptt (the lower layer's BPTT truncated to 100 steps), upper-noise, "
                          "upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
                          "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "

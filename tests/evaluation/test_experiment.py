@@ -37,8 +37,9 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     out = tmp_path / "exp"
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
-    found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found, and with the goal floor
-    floor = f"{found}+goal-floor"
+    # the hierarchy also under the best recipe found, and with the goal floor and the horizontal lag
+    found = f"prop1-f2fl+{FOUND_RECIPE}"
+    floor = f"{found}+goal-floor+horizontal-lag"
     assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
@@ -47,7 +48,8 @@ def test_write_b_end_to_end_and_resume(tmp_path):
         assert m["train_seconds"] > 0 and (out / "runs" / run / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / run)
     floor_eval = json.loads((out / "eval" / floor / "eval_info.json").read_text())
-    assert floor_eval["goal_floor_mm"] == 0.5 and floor_eval["run"] == str(out / "runs" / found)
+    assert (floor_eval["goal_floor_mm"], floor_eval["horizontal_lag_ms"]) == (0.5, 40.0)
+    assert floor_eval["run"] == str(out / "runs" / found)
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
@@ -101,6 +103,9 @@ def test_recipes_combine():
     assert not recipe("upper-noise+measure-every-5").run_time_only
     floor = recipe("lower-aw+goal-floor")
     assert floor.goal_floor_mm == 0.5 and recipe("goal-floor").run_time_only and recipe("paper").goal_floor_mm is None
+    lag = recipe("goal-floor+horizontal-lag")
+    assert lag.horizontal_lag_ms == 40.0 and lag.goal_floor_mm == 0.5 and lag.run_time_only
+    assert recipe("paper").horizontal_lag_ms == 0.0
     lower = recipe("lower-x4+lower-aw")
     assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
     assert not lower.run_time_only and not recipe("dagger").run_time_only
@@ -229,8 +234,9 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
     import torch
 
     torch.set_num_threads(1)  # as each worker process does
-    # hold+goal-floor: run time only, the paper's run; the ensembles' six layers train on both processes, one each
-    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75+lower-ens2", "hold+goal-floor"]
+    # hold+goal-floor+horizontal-lag: run time only, the paper's run; the ensembles' six layers train on both
+    # processes, one each
+    recipes = ["upper-noise", "paper", "lower-noise+upper-ens4+upper-e75+lower-ens2", "hold+goal-floor+horizontal-lag"]
     kwargs = dict(seed=2, progress=False, only=["prop1-f2fl"], recipes=recipes)
     one = run_experiment("write-b", TINY, tmp_path / "one", **kwargs)
     two = run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
@@ -247,9 +253,10 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
         paper_lower = tmp_path / where / "runs" / "prop1-f2fl" / "lower" / "last.pt"
         lower = tmp_path / where / "runs" / "prop1-f2fl+upper-noise" / "lower" / "last.pt"
         assert lower.read_bytes() == paper_lower.read_bytes(), where
-    assert two["methods"]["prop1-f2fl+hold+goal-floor"]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
-    run_time = json.loads((tmp_path / "two" / "eval" / "prop1-f2fl+hold+goal-floor" / "eval_info.json").read_text())
-    assert (run_time["goal_floor_mm"], run_time["interpolate"]) == (0.5, False)
+    run_time_key = "prop1-f2fl+hold+goal-floor+horizontal-lag"
+    assert two["methods"][run_time_key]["run_dir"] == str(tmp_path / "two" / "runs" / "prop1-f2fl")
+    run_time = json.loads((tmp_path / "two" / "eval" / run_time_key / "eval_info.json").read_text())
+    assert (run_time["goal_floor_mm"], run_time["interpolate"], run_time["horizontal_lag_ms"]) == (0.5, False, 40.0)
     timings = json.loads((tmp_path / "one" / "timings.json").read_text())
     assert timings["train prop1-f2fl+upper-noise"] > 0  # labelled by the run trained, in dependency order
     timings = json.loads((tmp_path / "two" / "timings.json").read_text())

@@ -65,3 +65,34 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     assert main(["eval", str(run), "--heights", "45", "--checkpoint", "7", "--out", str(tmp_path / "x")]) == 2
     assert "epoch-000007.pt: no such checkpoint" in capsys.readouterr().err
     assert main(["eval", str(tmp_path), "--heights", "45", "--out", str(tmp_path / "y")]) == 2
+    capsys.readouterr()
+    assert main(["eval", str(run), "--heights", "45", "--horizontal-lag-ms", "150", "--out", str(tmp_path / "z")]) == 2
+    assert "--horizontal-lag-ms 150 is out of range: valid is 0 to 100 ms" in capsys.readouterr().err
+
+
+def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_height():
+    from bilateral_il.runtime.autonomous import AutonomousRig
+    from bilateral_il.sim import SceneConfig, forward, inverse
+
+    start = np.array([0.19, 0.009, 0.09])  # the writing tasks' hover pose
+    q0 = inverse(start)
+    # predictions that move the tip 1 mm along x and 0.5 mm down per model period
+    tips = [start + np.array([1e-3, 0.0, -0.5e-3]) * (k + 1) for k in range(4)]
+    targets = [np.zeros(9) for _ in tips]
+    for target, tip in zip(targets, tips):
+        target[0::3] = inverse(tip)
+    for lag_ms, back in ((0.0, 0.0), (40.0, 2.0), (10.0, 0.5)):
+        rig = AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 200, horizontal_lag_ms=lag_ms)
+        sent, before = [], rig.state[0::3].copy()  # before the first prediction: where the follower starts
+        for target in targets:
+            assert rig.advance(target) is None
+            sent.append(forward(rig.rig.controller.command[0::3].copy()))  # interpolation ends on the sent command
+        history = [before] * 2 + [t[0::3] for t in targets]
+        for k, tip in enumerate(sent):
+            i = k + 2 - back  # index of the prediction `back` periods before the k-th
+            lo = int(np.floor(i))
+            angles = history[lo] + (i - lo) * (history[min(lo + 1, len(history) - 1)] - history[lo])
+            assert tip[:2] == pytest.approx(forward(angles)[:2], abs=1e-9), (lag_ms, k)
+            assert tip[2] == pytest.approx(tips[k][2], abs=1e-9), (lag_ms, k)
+    with pytest.raises(ValueError, match="horizontal_lag_ms must lie in"):
+        AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 10, horizontal_lag_ms=150.0)

@@ -105,14 +105,15 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
     return out
 
 
-def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True):
+def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True,
+          horizontal_lag_ms: float = 0.0):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
     strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""
     task = trial_task(info, condition)
     operator, strokes = make_operator(task, np.zeros(3))
     q0 = inverse(operator.start_position_m)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, info["duration_s"], Perturbation.sample(rng), rng,
-                                    interpolate)
+                                    interpolate, horizontal_lag_ms)
     verdict = judge(task, arrays, strokes)
     verdict["success"] = bool(verdict["success"] and reason is None)
     if reason:
@@ -135,7 +136,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
              checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
              progress: bool = True, task: dict | None = None, upper_checkpoint: int | None = None,
              upper_measure_every: int = 1, checkpoints_of: str = "lower",
-             goal_floor_mm: float | None = None) -> dict:
+             goal_floor_mm: float | None = None, horizontal_lag_ms: float = 0.0) -> dict:
     """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
@@ -155,7 +156,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     for i, (ckpt, cond, k) in enumerate(bar):
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
-        task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate)
+        task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
+                                                       horizontal_lag_ms)
         success = verdict["success"]
         successes += success
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
@@ -185,6 +187,6 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
               "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm,
-              "interpolate": interpolate, "gains": asdict(gains)}
+              "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms, "gains": asdict(gains)}
     write_json(out / "eval_info.json", result)
     return result

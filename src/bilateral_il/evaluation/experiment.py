@@ -195,6 +195,9 @@ class Recipe:
     upper_measure_every: int = 1
     """Run time: a hierarchy's upper layer reads the measured state at every N-th refresh (`bil eval
     --upper-measure-every`)."""
+    horizontal_lag_ms: float = 0.0
+    """Run time: the angles sent put the tip where the prediction of this many ms earlier put it horizontally (`bil
+    eval --horizontal-lag-ms`)."""
     goal_floor_mm: float | None = None
     """Run time: while the pen touches, a Proposed I lower layer's goal lies at most this far under the tip (`bil
     eval --goal-floor-mm`); the other methods, whose goals are not follower states or who have none, run without."""
@@ -230,6 +233,8 @@ RECIPES = {
     # a demonstration that fails the judge against its own strokes is recorded again, as an operator repeats it
     "passing-demos": Recipe(passing_demos=True),
     "hold": Recipe(interpolate=False),
+    # the follower draws larger than its command: its horizontal command two model periods behind the prediction
+    "horizontal-lag": Recipe(horizontal_lag_ms=40.0),
     "measure-every-5": Recipe(upper_measure_every=5),
     # the goal at most 0.5 mm under the touching tip, as in the demonstrations: no slide as the pen lands
     "goal-floor": Recipe(goal_floor_mm=0.5),
@@ -285,7 +290,8 @@ SELECTION_TRIALS = 3
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
-for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with `goal-floor`).
+for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
+`goal-floor` and `horizontal-lag`).
 Wiping runs the paper's recipe alone: it wipes 40 of 50 trials without a training budget, the writing recipe's
 height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
 preset."""
@@ -313,6 +319,7 @@ def recipe(name: str) -> Recipe:
                      lower_data_scale=out.lower_data_scale * r.lower_data_scale,
                      passing_demos=out.passing_demos or r.passing_demos, train=out.train | r.train,
                      interpolate=out.interpolate and r.interpolate,
+                     horizontal_lag_ms=max(out.horizontal_lag_ms, r.horizontal_lag_ms),
                      upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
                      goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
@@ -615,7 +622,7 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
                                                 interpolate, progress=progress, upper_measure_every=every,
                                                 checkpoints_of="upper" if on_upper else "lower",
                                                 goal_floor_mm=chosen.goal_floor_mm if job.method.model == "prop1"
-                                                else None)
+                                                else None, horizontal_lag_ms=chosen.horizontal_lag_ms)
         per_condition = info["per_condition"]
     else:
         per_condition = {}
@@ -624,7 +631,8 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
             sub = eval_dir / condition_key(cond)
             info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
                                                trajectory, progress,
-                                               task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s})
+                                               task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s},
+                                               horizontal_lag_ms=chosen.horizontal_lag_ms)
             per_condition.update(info["per_condition"])
     metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
     return {"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
@@ -748,11 +756,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     found = experiment.found_recipe
-    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor too
-    # (run time only: the same run, evaluated again)
+    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor and the
+    # horizontal lag too (run time only: the same run, evaluated again)
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
         [("paper", m) for m in methods] + [(found, m) for m in methods if m.model in HIERARCHIES and found] + \
-        [(f"{found}+goal-floor", m) for m in methods if m.model == "prop1" and found]
+        [(f"{found}+goal-floor+horizontal-lag", m) for m in methods if m.model == "prop1" and found]
     jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
     # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
     timings_path = out / "timings.json"

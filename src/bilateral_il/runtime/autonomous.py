@@ -1,7 +1,12 @@
 """Autonomous operation on the simulated follower: the policy at 50 Hz, the autonomous 4ch follower law at 1 kHz
 with the predicted leader angle, velocity and torque as its command (spec §4.2), held or linearly interpolated
 between policy steps. A watchdog ends the episode as failed, and says why, on a NaN, a torque limit held too long,
-or a command outside the joint range."""
+or a command outside the joint range.
+
+`horizontal_lag_ms` (an option beyond the paper) shapes the command: the angles sent put the tip where the
+prediction of that many ms earlier put it horizontally, at the present prediction's height; velocities and torques
+as predicted. In teleoperation and in closed loop the follower's ink comes out larger than its commanded path
+(docs/closed-loop.md, "Command timing")."""
 
 from __future__ import annotations
 
@@ -10,11 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control import Gains
-from ..sim import Rig, SceneConfig
+from ..sim import Rig, SceneConfig, forward, inverse
 from ..sim.recording import Recording
 from ..sim.scene import JOINT_RANGE_RAD
 
 TICKS_PER_STEP = 20  # 1 ms control under the 20 ms model period
+MAX_HORIZONTAL_LAG_MS = 100.0
 SATURATION_LIMIT_S = 1.0  # spec §5.2: warn if |τ^m| stays at the limit for more than 1 s; here the run ends
 JOINT_RANGE_MARGIN_RAD = 0.05  # commands a little beyond the range are still the model's business
 
@@ -47,7 +53,9 @@ class AutonomousRig:
 
     def __init__(self, scene: SceneConfig, gains: Gains, q0: np.ndarray, max_steps: int,
                  perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
-                 interpolate: bool = True):
+                 interpolate: bool = True, horizontal_lag_ms: float = 0.0):
+        if not 0.0 <= horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
+            raise ValueError(f"horizontal_lag_ms must lie in [0, {MAX_HORIZONTAL_LAG_MS:g}], got {horizontal_lag_ms}")
         self.rig = Rig(perturbed_scene(scene, perturbation), gains, "autonomous",
                        sensor_noise_rad=perturbation.sensor_noise_rad, rng=rng if perturbation.sensor_noise_rad else None)
         self.rig.reset(np.asarray(q0, float) + np.asarray(perturbation.start_offset_rad))
@@ -56,6 +64,10 @@ class AutonomousRig:
         self.state = np.zeros(9)
         self.rig.follower_state(self.state)
         self._previous = self.state.copy()  # the leader starts where the follower is
+        self._lag_periods = horizontal_lag_ms / TICKS_PER_STEP
+        # the predicted angles of the last periods, newest last; before the first, where the follower starts
+        self._predicted = np.repeat(self.state[None, 0::3], int(np.ceil(self._lag_periods)) + 1, axis=0)
+        self._sent = np.zeros(9)
         self._saturated = 0
         self._lo = JOINT_RANGE_RAD[:, 0] - JOINT_RANGE_MARGIN_RAD
         self._hi = JOINT_RANGE_RAD[:, 1] + JOINT_RANGE_MARGIN_RAD
@@ -75,6 +87,8 @@ class AutonomousRig:
             j = int(np.argmax(outside))
             return (f"command j{j + 1}.pos {angles[j]:.3f} rad at t = {t_s:.2f} s is outside the joint range "
                     f"{JOINT_RANGE_RAD[j].tolist()}")
+        if self._lag_periods:
+            target = self._lagged(target)
         start, cmd, obs = self._previous, self.rig.controller.command, self.rig.controller.observers
         for k in range(TICKS_PER_STEP):
             if self.recording.steps >= len(self.recording._rows):
@@ -94,13 +108,31 @@ class AutonomousRig:
         self.rig.follower_state(self.state)
         return None
 
+    def _lagged(self, target: np.ndarray) -> np.ndarray:
+        """The command with its angles moved to the horizontal place of the prediction `_lag_periods` ago."""
+        p = self._predicted
+        p[:-1] = p[1:]
+        p[-1] = target[0::3]
+        back = len(p) - 1 - self._lag_periods  # fractional index into p
+        i = int(np.floor(back))
+        earlier = p[i] + (back - i) * (p[min(i + 1, len(p) - 1)] - p[i])
+        tip = forward(earlier)
+        tip[2] = forward(target[0::3])[2]
+        sent = self._sent
+        sent[:] = target
+        try:
+            sent[0::3] = inverse(tip)
+        except ValueError:  # out of reach (the watchdog has checked the prediction): send the prediction
+            pass
+        return sent
+
 
 def run_autonomous(policy, scene: SceneConfig, gains: Gains, q0: np.ndarray, duration_s: float,
                    perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
-                   interpolate: bool = True) -> tuple[dict, str | None]:
+                   interpolate: bool = True, horizontal_lag_ms: float = 0.0) -> tuple[dict, str | None]:
     """Returns the 1 kHz recording and the watchdog's reason to stop (None when the run finished)."""
     ticks = int(round(duration_s * 1000))
-    auto = AutonomousRig(scene, gains, q0, ticks, perturbation, rng, interpolate)
+    auto = AutonomousRig(scene, gains, q0, ticks, perturbation, rng, interpolate, horizontal_lag_ms)
     policy.reset()
     reason, t = None, 0
     while auto.ticks < ticks and reason is None:
