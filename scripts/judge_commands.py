@@ -2,7 +2,8 @@
 commanded path, the tip where the policy's leader commands put the arm (forward kinematics of the commanded angles,
 pen down where the follower's touches). A trial whose commanded path passes and whose ink fails was lost by the
 follower's tracking of good commands, not by the policy; `bil dataset judge --leader` is the same split for
-demonstrations.
+demonstrations. Per height also each path's strokes against the template's (median length ratio): the follower
+draws larger than it is commanded (docs/closed-loop.md, "Command timing").
 
     python scripts/judge_commands.py EVAL_DIR [EVAL_DIR ...]
 """
@@ -37,13 +38,19 @@ def main() -> None:
             force = column(table, "normal_force_n").reshape(-1)
             verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes)
                         for tip in (column(table, "tip_pos_m"), forward(column(table, "action")[:, 0::3]))]
-            worst = [max(letter["hausdorff_mm"] for letter in v["letters"]) for v in verdicts]
-            rows.setdefault(meta["condition"]["paper_height_mm"], []).append([v["success"] for v in verdicts] + worst)
+            # a letter without ink has no Hausdorff distance (None): it counts as missing, not as zero
+            worst = [max((letter["hausdorff_mm"] for letter in v["letters"] if letter["hausdorff_mm"] is not None),
+                         default=np.nan) for v in verdicts]
+            size = [np.median([r for letter in v["letters"] for r in letter["length_ratios"] if r is not None]
+                              or [np.nan]) for v in verdicts]
+            rows.setdefault(meta["condition"]["paper_height_mm"], []).append([v["success"] for v in verdicts] + worst
+                                                                            + size)
         print(eval_dir)
         for height in sorted(rows, reverse=True):
             r = np.array(rows[height], float)
             print(f"  {height:g} mm: ink passes {int(r[:, 0].sum())} of {len(r)}, the commanded path {int(r[:, 1].sum())}; "
-                  f"worst letter's Hausdorff (median) ink {np.median(r[:, 2]):.2f} mm, commanded {np.median(r[:, 3]):.2f} mm")
+                  f"worst letter's Hausdorff (median) ink {np.nanmedian(r[:, 2]):.2f} mm, commanded {np.nanmedian(r[:, 3]):.2f} mm; "
+                  f"strokes {np.nanmedian(r[:, 4]):.2f}x the template's in ink, {np.nanmedian(r[:, 5]):.2f}x commanded")
         r = np.concatenate([np.array(v, float) for v in rows.values()])
         lost = r[:, 0] == 0
         print(f"  trials whose ink fails: {int(lost.sum())}, whose commanded path passes: {int(r[lost, 1].sum())}")
