@@ -278,6 +278,44 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
         assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
 
 
+def test_a_worker_stops_when_the_experiment_process_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    # an experiment's pool, its one worker busy; the experiment process then killed outright (SIGKILL: no clean-up)
+    script = (
+        "import multiprocessing, os, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from bilateral_il.evaluation.experiment import _worker_init\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'), initializer=_worker_init)\n"
+        "    print(pool.submit(os.getpid).result(), flush=True)\n"
+        "    pool.submit(time.sleep, 120)\n"
+        "    time.sleep(120)\n")
+    (tmp_path / "experiment.py").write_text(script)
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "experiment.py")], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    def alive(pid: int) -> bool:  # a zombie (exited, not yet reaped by whoever adopted it) counts as gone
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except FileNotFoundError:
+            return False
+
+    for _ in range(100):  # the worker notices within about a second
+        if not alive(worker):
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail(f"worker {worker} still runs 10 s after its experiment process was killed")
+
+
 def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
     import torch
 

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import platform
 import shutil
+import threading
 import time
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -546,10 +548,20 @@ class _TrainJob:
                 "recipe": self.recipe_name, "data": str(self.data), "epochs": _epochs(self.run)}
 
 
-def _one_torch_thread() -> None:
+def _worker_init() -> None:
+    """Each worker process: one torch thread, and an end as soon as the experiment's process is gone (killed), so
+    that no layer trains on unseen and a rerun resumes from what was saved."""
     import torch
 
     torch.set_num_threads(1)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
@@ -665,7 +677,7 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     bar = tqdm(total=len(waiting) + len(plans), desc=f"train and eval on {workers} processes", unit="task",
                disable=not progress, position=1, leave=False)
     with bar, ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_one_torch_thread) as pool:
+                                  initializer=_worker_init) as pool:
         while waiting or running:
             for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
                 waiting.remove((job, part))
