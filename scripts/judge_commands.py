@@ -49,7 +49,8 @@ def main() -> None:
         for height in sorted(rows, reverse=True):
             r = np.array(rows[height], float)
             print(f"  {height:g} mm: ink passes {int(r[:, 0].sum())} of {len(r)}, the commanded path {int(r[:, 1].sum())}; "
-                  f"worst letter's Hausdorff (median) ink {np.nanmedian(r[:, 2]):.2f} mm, commanded {np.nanmedian(r[:, 3]):.2f} mm; "
+                  f"worst letter's Hausdorff (median) ink {np.nanmedian(r[:, 2]):.2f} mm, "
+                  f"commanded {np.nanmedian(r[:, 3]):.2f} mm; "
                   f"strokes {np.nanmedian(r[:, 4]):.2f}x the template's in ink, {np.nanmedian(r[:, 5]):.2f}x commanded")
         r = np.concatenate([np.array(v, float) for v in rows.values()])
         lost = r[:, 0] == 0
