@@ -37,9 +37,8 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     out = tmp_path / "exp"
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
-    # the hierarchy also under the best recipe found, and with the goal floor and the horizontal lag
-    found = f"prop1-f2fl+{FOUND_RECIPE}"
-    floor = f"{found}+goal-floor+horizontal-lag"
+    found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found, and with the goal floor
+    floor = f"{found}+goal-floor"
     assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
@@ -48,7 +47,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
         assert m["train_seconds"] > 0 and (out / "runs" / run / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / run)
     floor_eval = json.loads((out / "eval" / floor / "eval_info.json").read_text())
-    assert (floor_eval["goal_floor_mm"], floor_eval["horizontal_lag_ms"]) == (0.5, 40.0)
+    assert (floor_eval["goal_floor_mm"], floor_eval["horizontal_lag_ms"]) == (0.5, 0.0)
     assert floor_eval["run"] == str(out / "runs" / found)
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]

@@ -293,7 +293,7 @@ SELECTION_TRIALS = 3
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
-`goal-floor` and `horizontal-lag`).
+`goal-floor`; `horizontal-lag` beside it lifted the quick preset's C12 runs but not the standard preset's run).
 Wiping runs the paper's recipe alone: it wipes 40 of 50 trials without a training budget, the writing recipe's
 height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
 preset."""
@@ -768,11 +768,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     found = experiment.found_recipe
-    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor and the
-    # horizontal lag too (run time only: the same run, evaluated again)
+    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor too
+    # (run time only: the same run, evaluated again)
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
         [("paper", m) for m in methods] + [(found, m) for m in methods if m.model in HIERARCHIES and found] + \
-        [(f"{found}+goal-floor+horizontal-lag", m) for m in methods if m.model == "prop1" and found]
+        [(f"{found}+goal-floor", m) for m in methods if m.model == "prop1" and found]
     jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
     # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
     timings_path = out / "timings.json"
