@@ -115,7 +115,7 @@ class AutonomousRig:
         p[-1] = target[0::3]
         back = len(p) - 1 - self._lag_periods  # fractional index into p
         i = int(np.floor(back))
-        earlier = p[i] + (back - i) * (p[min(i + 1, len(p) - 1)] - p[i])
+        earlier = p[i] + (back - i) * (p[i + 1] - p[i])  # a lag > 0 keeps back below the newest index
         tip = forward(earlier)
         tip[2] = forward(target[0::3])[2]
         sent = self._sent
