@@ -24,6 +24,12 @@ PEN_DOWN_N = 0.05
 AT_STEPS = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)  # a 1 kHz column at the model steps: each step's last tick
 
 
+def worst_hausdorff_mm(verdict: dict) -> float:
+    """A writing verdict's largest letter Hausdorff; a letter without ink has none (None) and counts as missing."""
+    return max((letter["hausdorff_mm"] for letter in verdict["letters"] if letter["hausdorff_mm"] is not None),
+               default=np.nan)
+
+
 def column(table, name: str) -> np.ndarray:
     values = table.column(name).combine_chunks()
     values = values.flatten() if hasattr(values, "flatten") else values

@@ -9,6 +9,7 @@ against the leader's path (the least-squares scale about their centroids while t
 import argparse
 
 import numpy as np
+from closed_loop_goals import worst_hausdorff_mm  # scripts/ is on the path when run as `python scripts/...`
 from scipy.signal import butter, filtfilt
 
 from bilateral_il.control import preset
@@ -56,8 +57,7 @@ def main() -> None:
         for label, arrays in rows:
             n = min(len(arrays["normal_force_n"]), len(leader_tip))
             scale = ink_scale(arrays["tip_pos_m"][:n], leader_tip[:n], arrays["normal_force_n"][:n])
-            worst = [max(letter["hausdorff_mm"] for letter in judge(task, arrays, s)["letters"])
-                     for s in (nominal, own)]
+            worst = [worst_hausdorff_mm(judge(task, arrays, s)) for s in (nominal, own)]
             print(f"  {label:>12}: ink/leader scale {scale:.3f}; worst letter's Hausdorff against the template "
                   f"{worst[0]:.2f} mm, against the operator's strokes {worst[1]:.2f} mm")
 

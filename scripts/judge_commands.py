@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
-from closed_loop_goals import column  # the scripts' folder is on the path when run as `python scripts/...`
+from closed_loop_goals import column, worst_hausdorff_mm  # scripts/ is on the path when run as `python scripts/...`
 
 from bilateral_il.evaluation.evaluate import judge, run_task, trial_task
 from bilateral_il.sim import forward
@@ -38,9 +38,7 @@ def main() -> None:
             force = column(table, "normal_force_n").reshape(-1)
             verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes)
                         for tip in (column(table, "tip_pos_m"), forward(column(table, "action")[:, 0::3]))]
-            # a letter without ink has no Hausdorff distance (None): it counts as missing, not as zero
-            worst = [max((letter["hausdorff_mm"] for letter in v["letters"] if letter["hausdorff_mm"] is not None),
-                         default=np.nan) for v in verdicts]
+            worst = [worst_hausdorff_mm(v) for v in verdicts]
             size = [np.median([r for letter in v["letters"] for r in letter["length_ratios"] if r is not None]
                               or [np.nan]) for v in verdicts]
             rows.setdefault(meta["condition"]["paper_height_mm"], []).append([v["success"] for v in verdicts] + worst
