@@ -31,9 +31,9 @@ def dataset(tmp_path_factory):
 
 
 def test_collect_is_bitwise_deterministic(dataset, tmp_path):
-    again = tmp_path / "again"
+    again = tmp_path / "again"  # on two processes: each episode from its own seed, the same files
     assert main(["collect", "--task", "write", "--text", "L", "--heights", "40,50", "--repetitions", "1",
-                 "--episodes-per-condition", "1", "--seed", "0", "--out", str(again), "--quiet"]) == 0
+                 "--episodes-per-condition", "1", "--seed", "0", "--out", str(again), "--quiet", "--jobs", "2"]) == 0
     assert _digest(again) == _digest(dataset)
     info = json.loads((dataset / "meta/info.json").read_text())
     assert info["fps"] == 1000 and len(info["features"]["observation.state"]["names"]) == 9

@@ -161,7 +161,7 @@ def cmd_collect(args) -> int:
         from .evaluation.evaluate import demonstration_failure as accept
     info, stats = _dataset_error(collect, tasks, args.episodes_per_condition, args.seed, preset(args.gains), out,
                                  args.force, args.sensor_noise_rad, not args.quiet, args.direct_teaching,
-                                 args.dart_force_n, hand_overrides(args.rest_s, first), accept)
+                                 args.dart_force_n, hand_overrides(args.rest_s, first), accept, args.jobs)
     print(json.dumps({"dataset": str(out), "total_episodes": info.total_episodes, **stats}, indent=2))
     return 0
 
@@ -591,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--out", required=True, help="dataset folder")
     col.add_argument("--force", action="store_true", help="replace an existing dataset")
     col.add_argument("--quiet", action="store_true", help="no progress bar")
+    col.add_argument("--jobs", type=_positive_int, default=1,
+                     help="record on this many processes (default 1; the same episodes: each has its own seed)")
     col.add_argument("--dart-force-n", type=float, default=0.0,
                      help="Deviation (option): push the follower with a random force of this std [N] (< 2 Hz, in the "
                           "surface's plane) while the operator corrects, for recovery data (DART-style; default 0)")

@@ -260,6 +260,9 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
     assert timings["train prop1-f2fl+upper-noise"] > 0  # labelled by the run trained, in dependency order
     timings = json.loads((tmp_path / "two" / "timings.json").read_text())
     assert "train and eval on 2 processes" in timings and not any(k.startswith(("train p", "eval ")) for k in timings)
+    assert timings["report"] > 0 and two["wall_seconds"] == pytest.approx(sum(timings.values()))  # figures counted
+    for f in (tmp_path / "one" / "data").rglob("*.parquet"):  # collected on two processes: the same files
+        assert f.read_bytes() == (tmp_path / "two" / f.relative_to(tmp_path / "one")).read_bytes(), f
     for k in one["methods"]:  # the same runs and numbers either way
         assert two["methods"][k]["success_rate"] == one["methods"][k]["success_rate"], k
         for last in (tmp_path / "one" / "runs" / k).rglob("last.pt"):

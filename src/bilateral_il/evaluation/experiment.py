@@ -810,7 +810,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
                         dart_force_n=r.dart_force_n, hand=r.hand,
-                        accept=demonstration_failure if r.passing_demos else None)
+                        accept=demonstration_failure if r.passing_demos else None, workers=workers)
             datasets[folder] = load_dataset(data)
         return out / folder, datasets[folder]
 
@@ -867,9 +867,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
-               "wall_seconds": sum(timings.values()), "stage_seconds": timings,
+               "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
     figures(out, summary, datasets.get("data"))
+    timings["report"] = time.perf_counter() - current["t0"]  # redone in full by each invocation: its last time
+    write_json(timings_path, timings)
+    summary["wall_seconds"] = sum(timings.values())
     write_json(out / "results.json", summary)
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text(report_markdown(summary))
@@ -939,10 +942,12 @@ def figures(out: Path, summary: dict, episodes) -> None:
 
 
 def _stage_minutes(s: dict) -> str:
-    """Minutes collecting, training and evaluating ("training and evaluation" where they ran together: --jobs)."""
+    """Minutes collecting, training, evaluating ("training and evaluation" where they ran together: --jobs) and
+    drawing the figures."""
     together = lambda k: k.startswith("train and eval")  # noqa: E731
     kinds = {"collect": lambda k: k == "collect", "training": lambda k: "train" in k.split()[:3] and not together(k),
-             "training and evaluation": together, "evaluation": lambda k: k.startswith("eval ")}
+             "training and evaluation": together, "evaluation": lambda k: k.startswith("eval "),
+             "figures and report": lambda k: k == "report"}
     seconds = {kind: sum(v for k, v in s["stage_seconds"].items() if test(k)) for kind, test in kinds.items()}
     return ", ".join(f"{kind} {t / 60:.1f}" for kind, t in seconds.items()
                      if round(t / 60, 1) > 0 or kind == "collect") + " min"  # not the stages run inside another

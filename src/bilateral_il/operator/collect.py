@@ -3,7 +3,10 @@ each with its own style drawn from a per-episode seed, stored as a dataset."""
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
 from dataclasses import asdict
 from pathlib import Path
 
@@ -70,35 +73,50 @@ class CollectError(ValueError):
     """A demonstration that could not be recorded as asked; the message names the condition."""
 
 
+def _demonstration(task: Task, index: int, child: np.random.SeedSequence, seed: int, gains: Gains,
+                   sensor_noise_rad: float, direct_teaching: bool, dart_force_n: float, hand: dict | None,
+                   accept) -> tuple[Episode, int, float]:
+    """Demonstration `index` from its own seed, recorded until `accept` takes it; returns it, the recordings
+    rejected and the seconds simulated. A function of its arguments alone: any process records the same episode."""
+    rng, sim_s = np.random.default_rng(child), 0.0
+    for attempt in range(MAX_ATTEMPTS if accept else 1):
+        seed_info = {"seed": seed, "episode": index} | ({"attempt": attempt} if accept else {})
+        ep = record_episode(task, gains, rng, seed_info, sensor_noise_rad, direct_teaching, dart_force_n, hand)
+        sim_s += ep.duration_s
+        why = accept(ep) if accept else None
+        if why is None:
+            return ep, attempt, sim_s
+    raise CollectError(f"{task_sentence(task)} at {condition_of(task)}: no demonstration passed in "
+                       f"{MAX_ATTEMPTS} recordings (episode {index}; the last: {why})")
+
+
 def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Gains, out: Path, force: bool = False,
             sensor_noise_rad: float = 0.0, progress: bool = True, direct_teaching: bool = False,
-            dart_force_n: float = 0.0, hand: dict | None = None, accept=None):
+            dart_force_n: float = 0.0, hand: dict | None = None, accept=None, workers: int = 1):
     """Record episodes_per_condition demonstrations per task condition and write them to the dataset at out.
     `accept(episode) -> str | None` (option): why a recording is no demonstration (None: it is one); a rejected
     one is recorded again, with the next style drawn from the same episode's generator, up to MAX_ATTEMPTS times,
-    as an operator repeats a failed demonstration."""
+    as an operator repeats a failed demonstration. `workers` > 1 records on that many processes (the same episodes:
+    each has its own seed)."""
     for task in tasks:
         check_reachable(task)
     children = np.random.SeedSequence(seed).spawn(len(tasks) * episodes_per_condition)
-    jobs = [(task, k) for task in tasks for k in range(episodes_per_condition)]
+    jobs = [(task, i, children[i], seed, gains, sensor_noise_rad, direct_teaching, dart_force_n, hand, accept)
+            for i, task in enumerate(t for t in tasks for _ in range(episodes_per_condition))]
     episodes, sim_s, rejected, t0 = [], 0.0, 0, time.perf_counter()
-    bar = tqdm(jobs, desc="collect", unit="ep", disable=not progress)
-    for i, (task, _) in enumerate(bar):
-        rng = np.random.default_rng(children[i])
-        for attempt in range(MAX_ATTEMPTS if accept else 1):
-            seed_info = {"seed": seed, "episode": i} | ({"attempt": attempt} if accept else {})
-            ep = record_episode(task, gains, rng, seed_info, sensor_noise_rad, direct_teaching, dart_force_n, hand)
-            sim_s += ep.duration_s
-            why = accept(ep) if accept else None
-            if why is None:
-                break
-            rejected += 1
+    with ExitStack() as stack:
+        if workers > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(min(workers, len(jobs)),
+                                                           mp_context=multiprocessing.get_context("spawn")))
+            recorded = pool.map(_demonstration, *zip(*jobs))  # in order; each as soon as it and those before are done
         else:
-            raise CollectError(f"{task_sentence(task)} at {condition_of(task)}: no demonstration passed in "
-                               f"{MAX_ATTEMPTS} recordings (episode {i}; the last: {why})")
-        episodes.append(ep)
-        bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x",
-                        **({"rejected": rejected} if accept else {}))
+            recorded = (_demonstration(*job) for job in jobs)
+        bar = stack.enter_context(tqdm(recorded, total=len(jobs), desc="collect", unit="ep", disable=not progress))
+        for ep, retries, simulated_s in bar:
+            episodes.append(ep)
+            sim_s, rejected = sim_s + simulated_s, rejected + retries
+            bar.set_postfix(sim_s=f"{sim_s:.0f}", realtime=f"{sim_s / (time.perf_counter() - t0):.0f}x",
+                            **({"rejected": rejected} if accept else {}))
     card = {"title": f"{task_sentence(tasks[0])}: bilateral demonstrations (simulated Touch rig)",
             "conditions": ", ".join(f"{k}={v:g}" for t in tasks for k, v in condition_of(t).items()),
             "seed": seed, "gains": asdict(gains), "episodes per condition": episodes_per_condition}
