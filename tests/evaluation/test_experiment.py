@@ -38,17 +38,19 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
     found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found, and with the goal floor
-    floor = f"{found}+goal-floor"
-    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor}
+    floor, lag = f"{found}+goal-floor", f"{found}+goal-floor+horizontal-lag"
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor, lag}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
         assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
-        run = found if key == floor else key  # run time only: the recipe's run, evaluated again
+        run = found if key in (floor, lag) else key  # run time only: the recipe's run, evaluated again
         assert m["train_seconds"] > 0 and (out / "runs" / run / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / run)
     floor_eval = json.loads((out / "eval" / floor / "eval_info.json").read_text())
     assert (floor_eval["goal_floor_mm"], floor_eval["horizontal_lag_ms"]) == (0.5, 0.0)
     assert floor_eval["run"] == str(out / "runs" / found)
+    lag_eval = json.loads((out / "eval" / lag / "eval_info.json").read_text())
+    assert (lag_eval["goal_floor_mm"], lag_eval["horizontal_lag_ms"], lag_eval["run"]) == (0.5, 40.0, floor_eval["run"])
     assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
@@ -125,6 +127,10 @@ def test_recipes_combine():
     prop1 = EXPERIMENTS["write-b"].methods("core")[0]  # eight upper layers at 100 of quick's 400 epochs
     eight = recipe_settings(prop1, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("upper-ens8+upper-e25"))
     assert (eight["upper_ensemble"], eight["upper_epochs"]) == (8, 100)
+    fitted = recipe_settings(prop1, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("lower-e80+upper-e45"))
+    assert (fitted["epochs"], fitted["upper_epochs"]) == (24, 180) and not recipe("lower-e80").run_time_only
+    lstm = EXPERIMENTS["write-b"].methods("core")[1]  # a flat model has no lower layer: its epochs stay
+    assert recipe_settings(lstm, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("lower-e80"))["epochs"] == 30
     angles = recipe(FOUND_RECIPE + "+upper-angle-noise").train  # the later recipe's settings win
     assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
     descent = recipe("upper-shift+upper-shift-descent")

@@ -211,12 +211,15 @@ class Recipe:
     rollouts at the trained conditions pass most (evaluation/select.py)."""
     upper_epoch_scale: float = 1.0
     """A hierarchy's upper layer trains this share of the preset's upper epochs."""
+    lower_epoch_scale: float = 1.0
+    """A hierarchy's lower layer trains this share of the preset's epochs."""
 
     @property
     def run_time_only(self) -> bool:
         """Changes nothing before evaluation, so it shares the run trained without it."""
         return (self.dart_force_n, self.data_scale, self.hand, self.lower_data_scale, self.passing_demos, self.train,
-                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale) == (0.0, 1, {}, 1, False, {}, 0, 1, 1.0)
+                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale, self.lower_epoch_scale) == \
+            (0.0, 1, {}, 1, False, {}, 0, 1, 1.0, 1.0)
 
     @property
     def hand(self) -> dict:
@@ -278,6 +281,8 @@ RECIPES = {
     "upper-e50": Recipe(upper_epoch_scale=0.5),
     "upper-e45": Recipe(upper_epoch_scale=0.45),
     "upper-e25": Recipe(upper_epoch_scale=0.25),  # with upper-ens8: eight upper layers in the time of four at 180
+    # the lower layer's epochs within the quick preset's 300 s here, so that no budget (the machine's speed) ends it
+    "lower-e80": Recipe(lower_epoch_scale=0.8),
     "upper-ens4": Recipe(train={"upper_ensemble": 4}),
     # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
     "upper-ens8": Recipe(train={"upper_ensemble": 8}),
@@ -290,13 +295,19 @@ SELECTION_TRIALS = 3
 """Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
 
 
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e75"
+FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e45" \
+    "+lower-e80"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
-`goal-floor`; `horizontal-lag` beside it lifted the quick preset's C12 runs but not the standard preset's run).
+`goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
+preset's). Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
+speed.
 Wiping runs the paper's recipe alone: it wipes 40 of 50 trials without a training budget, the writing recipe's
 height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
 preset."""
+
+RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
+"""What Proposed I under the found recipe is evaluated again with by default (run time only)."""
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE),
@@ -326,7 +337,8 @@ def recipe(name: str) -> Recipe:
                      goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
-                     upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale)
+                     upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale,
+                     lower_epoch_scale=out.lower_epoch_scale * r.lower_epoch_scale)
     for size in ("upper_ensemble", "lower_ensemble"):
         sizes = [p for p in parts if size in RECIPES[p].train]
         if len(set(sizes)) > 1:
@@ -361,8 +373,9 @@ def method_settings(method: Method, experiment: Experiment, preset: Preset) -> d
 def recipe_settings(method: Method, experiment: Experiment, preset: Preset, chosen: Recipe) -> dict:
     """What a method trains with under a recipe: method_settings, the recipe's training options, its upper epochs."""
     settings = method_settings(method, experiment, preset) | chosen.train
-    if method.model in HIERARCHIES and chosen.upper_epoch_scale != 1.0:
-        settings["upper_epochs"] = max(1, round(settings["upper_epochs"] * chosen.upper_epoch_scale))
+    if method.model in HIERARCHIES:
+        for key, scale in (("upper_epochs", chosen.upper_epoch_scale), ("epochs", chosen.lower_epoch_scale)):
+            settings[key] = max(1, round(settings[key] * scale))
     return settings
 
 
@@ -768,11 +781,11 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     found = experiment.found_recipe
-    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor too
-    # (run time only: the same run, evaluated again)
+    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor, with
+    # and without the horizontal lag (run time only: the same run, evaluated again)
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
         [("paper", m) for m in methods] + [(found, m) for m in methods if m.model in HIERARCHIES and found] + \
-        [(f"{found}+goal-floor", m) for m in methods if m.model == "prop1" and found]
+        [(f"{found}+{extra}", m) for extra in RUN_TIME_ROWS for m in methods if m.model == "prop1" and found]
     jobs = [(r, m, m.key + ("" if r == "paper" else f"+{r}")) for r, m in pairs]
     # Wall time per stage, kept across interrupted invocations (a skipped stage adds ~0 to what it took before).
     timings_path = out / "timings.json"
