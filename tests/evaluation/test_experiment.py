@@ -368,7 +368,7 @@ def test_the_training_time_claim_names_one_hierarchy_once_and_a_range_of_several
     summary = {"conditions": {"trained": ["70"], "held_out": []},
                "methods": {"prop1-f2fl": method(185.0), "cwrnn-f2fl": method(100.0)}}
     line = next(x for x in _hierarchy_claims(summary) if "Training time" in x)
-    assert "the hierarchy 185 s, 1.9 of it" in line and "ran its planned epochs" in line  # 185 / 100, hand-computed
+    assert "the hierarchy 185 s, 1.9x its time" in line and "ran its planned epochs" in line  # 185 / 100, hand-computed
     summary["methods"] |= {"prop2-f2fl": method(40.0), "cwrnn-f2fl": method(400.0, stopped=True)}
     line = next(x for x in _hierarchy_claims(summary) if "Training time" in x)
-    assert "the hierarchies 40-185 s, 0.1-0.46 of it" in line and "after 3 of 30 epochs" in line
+    assert "the hierarchies 40-185 s, 0.1-0.46x its time" in line and "after 3 of 30 epochs" in line

@@ -1021,7 +1021,7 @@ def _hierarchy_claims(s: dict) -> list[str]:
         ratio = span(seconds[0] / br["train_seconds"], seconds[-1] / br["train_seconds"], ".2g")
         lines.append(f"- Training time against {b} ({br['train_seconds']:.0f} s): the "
                      f"{'hierarchy' if len(seconds) == 1 else 'hierarchies'} {span(seconds[0], seconds[-1], '.0f')} s, "
-                     f"{ratio} of it (the paper: <= 1/20 = 0.05). " +
+                     f"{ratio}x its time (the paper: <= 1/20 = 0.05x). " +
                      (f"{b} stopped at its time budget after {e['trained']} of {e['planned']} epochs (validation "
                       f"loss {br['val_loss'] / br['hold_baseline_val_loss']:.3g}x that of holding still), so its time "
                       "to converge is not measured here: `bil bench --train-cost` measures it."
