@@ -876,7 +876,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     overrides = {"trials": trials, "train-budget-s": train_budget_s, "epochs": epochs, "letters": letters}
     summary = {"experiment": name, "preset": preset_name, "seed": seed, "gains": gains_name,
                "command": _command(request, overrides), "date": time.strftime("%Y-%m-%d"),
-               "machine": f"{platform.machine()}, {_cpus()} CPU cores",
+               "machine": _machine(),
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
@@ -904,6 +904,19 @@ def _command(request: dict, overrides: dict) -> str:
     words += ["--lower-from", request["lower_from"]] if request["lower_from"] else []
     words += [w for flag, v in overrides.items() if v is not None for w in (f"--{flag}", f"{v:g}")]
     return " ".join(words)
+
+
+def _machine() -> str:
+    """The CPU and torch's kernels as well as the cores: the same seed gives the same weights on the same kind of
+    CPU, but another CPU rounds differently, and a closed-loop rollout amplifies the difference."""
+    import torch
+
+    cpuinfo = Path("/proc/cpuinfo")
+    names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+             if line.startswith("model name")] if cpuinfo.exists() else []
+    cpu = names[0] if names else platform.processor() or "unknown CPU"
+    return (f"{platform.machine()}, {cpu}, {_cpus()} CPU cores, torch {torch.__version__} "
+            f"({torch.backends.cpu.get_cpu_capability()} kernels)")
 
 
 def _cpus() -> int:
