@@ -7,7 +7,7 @@ import pytest
 
 from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
-                                               _hierarchy_claims, recipe_settings, run_experiment,
+                                               _hierarchy_claims, _machine, recipe_settings, run_experiment,
                                                selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
@@ -372,3 +372,11 @@ def test_the_training_time_claim_names_one_hierarchy_once_and_a_range_of_several
     summary["methods"] |= {"prop2-f2fl": method(40.0), "cwrnn-f2fl": method(400.0, stopped=True)}
     line = next(x for x in _hierarchy_claims(summary) if "Training time" in x)
     assert "the hierarchies 40-185 s, 0.1-0.46x its time" in line and "after 3 of 30 epochs" in line
+
+
+def test_the_machine_names_its_cpu_torch_and_the_kernels_torch_picked():
+    import torch  # the same seed gives the same weights only on the same kind of CPU (DEVELOPERS.md)
+
+    machine = _machine()
+    assert f"torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()} kernels)" in machine
+    assert machine.split(", ")[1] and "CPU cores" in machine
