@@ -35,6 +35,9 @@ def main() -> None:
     ap.add_argument("--upper-checkpoints", default="", help="upper-layer epochs (default: the last)")
     ap.add_argument("--heights", default="70,60,45,35,20", help="paper heights [mm], in the order trials are drawn")
     ap.add_argument("--trials", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=None,
+                    help="retrain the lower layer this far only (default the run's planned epochs; no learning-rate "
+                         "schedule, so the weights are the same epoch by epoch)")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as an experiment's workers train
 
@@ -49,6 +52,7 @@ def main() -> None:
         for upper in source.glob("upper*"):
             shutil.copytree(upper, run / upper.name)
         settings = method["settings"] | {"checkpoint_every": args.every, "max_train_seconds": None}
+        settings |= {"epochs": args.epochs} if args.epochs else {}
         data = Path(lower_cfg["data"])
         train_run(run, load_dataset(data), manifest["model"], manifest["scheme"], settings, seed, str(data),
                   layer="lower", member=0)
