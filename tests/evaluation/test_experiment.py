@@ -2,6 +2,7 @@
 resumes (nothing retrained) and a different request in the same folder is refused."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -380,3 +381,27 @@ def test_the_machine_names_its_cpu_torch_and_the_kernels_torch_picked():
     machine = _machine()
     assert f"torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()} kernels)" in machine
     assert machine.split(", ")[1] and "CPU cores" in machine
+
+
+def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp_path):
+    import subprocess
+    import sys
+
+    import torch
+
+    out = tmp_path / "exp"
+    run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["paper"])
+    script = Path(__file__).parents[2] / "scripts" / "lower_epochs.py"
+    r = subprocess.run([sys.executable, str(script), str(out), "prop1-f2fl", str(tmp_path / "sweep"), "--every", "1",
+                        "--epochs", "1", "--checkpoints", "1", "--heights", "45,60", "--trials", "1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    load = lambda run: torch.load(run / "lower" / "checkpoints" / "epoch-000001.pt", weights_only=False)["model"]  # noqa: E731
+    retrained, original = load(tmp_path / "sweep" / "run"), load(out / "runs" / "prop1-f2fl")
+    assert all(torch.equal(retrained[k], original[k]) for k in original)  # stopped early, the run's weights at that epoch
+    for row in ("floor", "floor-lag"):
+        info = json.loads((tmp_path / "sweep" / f"eval-ulast-{row}" / "eval_info.json").read_text())
+        passed = sum(e["success"] for e in info["per_episode"] if e["condition"]["paper_height_mm"] == 45.0)
+        assert sorted({e["checkpoint"] for e in info["per_episode"]}) == [1]
+        assert f"upper epoch last, {row}: trials passed of 1 per lower epoch" in r.stdout
+    assert f"trained heights {passed} of 1, held out" in r.stdout.split("floor-lag:")[1]
