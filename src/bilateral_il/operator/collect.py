@@ -8,6 +8,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -101,16 +102,17 @@ def collect(tasks: list[Task], episodes_per_condition: int, seed: int, gains: Ga
     for task in tasks:
         check_reachable(task)
     children = np.random.SeedSequence(seed).spawn(len(tasks) * episodes_per_condition)
-    jobs = [(task, i, children[i], seed, gains, sensor_noise_rad, direct_teaching, dart_force_n, hand, accept)
-            for i, task in enumerate(t for t in tasks for _ in range(episodes_per_condition))]
+    jobs = [(task, i, children[i]) for i, task in enumerate(t for t in tasks for _ in range(episodes_per_condition))]
+    record = partial(_demonstration, seed=seed, gains=gains, sensor_noise_rad=sensor_noise_rad,
+                     direct_teaching=direct_teaching, dart_force_n=dart_force_n, hand=hand, accept=accept)
     episodes, sim_s, rejected, t0 = [], 0.0, 0, time.perf_counter()
     with ExitStack() as stack:
         if workers > 1:
             pool = stack.enter_context(ProcessPoolExecutor(min(workers, len(jobs)),
                                                            mp_context=multiprocessing.get_context("spawn")))
-            recorded = pool.map(_demonstration, *zip(*jobs))  # in order; each as soon as it and those before are done
+            recorded = pool.map(record, *zip(*jobs))  # in order; each as soon as it and those before are done
         else:
-            recorded = (_demonstration(*job) for job in jobs)
+            recorded = (record(*job) for job in jobs)
         bar = stack.enter_context(tqdm(recorded, total=len(jobs), desc="collect", unit="ep", disable=not progress))
         for ep, retries, simulated_s in bar:
             episodes.append(ep)
