@@ -216,16 +216,18 @@ class Recipe:
 
     @property
     def run_time_only(self) -> bool:
-        """Changes nothing before evaluation, so it shares the run trained without it."""
-        return (self.dart_force_n, self.data_scale, self.hand, self.lower_data_scale, self.passing_demos, self.train,
-                self.dagger_rounds, self.upper_candidates, self.upper_epoch_scale, self.lower_epoch_scale) == \
-            (0.0, 1, {}, 1, False, {}, 0, 1, 1.0, 1.0)
+        """Changes nothing before evaluation, so it shares the run trained without it: with its run-time fields
+        at their defaults it is the paper's recipe."""
+        return replace(self, **{name: getattr(Recipe, name) for name in RUN_TIME_FIELDS}) == Recipe()
 
     @property
     def hand(self) -> dict:
         """The operator's settings over its defaults (`collect(..., hand=)`)."""
         return hand_overrides(self.rest_s, self.first_descent_mm_s)
 
+
+RUN_TIME_FIELDS = ("interpolate", "upper_measure_every", "horizontal_lag_ms", "goal_floor_mm")
+"""The Recipe fields that act only when the trained model runs."""
 
 RECIPES = {
     "paper": Recipe(),
@@ -912,9 +914,9 @@ def _machine() -> str:
     import torch
 
     cpuinfo = Path("/proc/cpuinfo")
-    names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
-             if line.startswith("model name")] if cpuinfo.exists() else []
-    cpu = names[0] if names else platform.processor() or "unknown CPU"
+    lines = cpuinfo.read_text().splitlines() if cpuinfo.exists() else []
+    cpu = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+               platform.processor() or "unknown CPU")
     return (f"{platform.machine()}, {cpu}, {_cpus()} CPU cores, torch {torch.__version__} "
             f"({torch.backends.cpu.get_cpu_capability()} kernels)")
 
