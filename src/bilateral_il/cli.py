@@ -953,7 +953,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
-                         "upper-ens4+upper-e45+lower-e80, the best found so far, and Proposed I under it "
+                         "upper-ens4+upper-e45+lower-e80+lower-ens2, the best found so far, and Proposed I under it "
                          "+goal-floor and +goal-floor+horizontal-lag): "
                          "paper, residual, upper-task (the upper layers on the tool tip's state, not the joints'), "
                          "dart, "

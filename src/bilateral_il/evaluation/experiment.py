@@ -298,7 +298,7 @@ SELECTION_TRIALS = 3
 
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e45" \
-    "+lower-e80"
+    "+lower-e80+lower-ens2"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
 `goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
