@@ -936,7 +936,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--lower-from", help="write-xyz: reuse this write-abc Proposed II run instead of training one")
     ex.add_argument("--methods", help="only these methods, by key (e.g. prop1-f2fl,lstm-f2fl-ar20)")
     ex.add_argument("--trials", type=_positive_int, default=None,
-                    help="perturbed trials per condition and checkpoint (default the preset's: quick 3, standard 10)")
+                    help="perturbed trials per condition and checkpoint (default the preset's: quick 3, write-b's "
+                         "quick 10, standard 10, paper 1 at each of its 5 checkpoints)")
     ex.add_argument("--epochs", type=_positive_int, default=None,
                     help="epochs of the flat models and of a hierarchy's lower layer (default the preset's: quick 30, "
                          "standard 150, paper 300); with --train-budget-s, e.g. to give the baselines the "

@@ -8,8 +8,8 @@ import pytest
 
 from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
-                                               _hierarchy_claims, _machine, recipe_settings, run_experiment,
-                                               selected_checkpoints)
+                                               _hierarchy_claims, _machine, preset_of, recipe_settings,
+                                               run_experiment, selected_checkpoints)
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -341,6 +341,15 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
     paper = Preset(episodes_per_condition=1, letters=1, epochs=30, upper_epochs=100, checkpoint_every=10, trials=1,
                    selection=5, size_scale=1.0, methods="core")
     assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100
+
+
+def test_write_b_quick_evaluates_10_trials_a_height_and_the_longer_experiments_3():
+    trials = {name: preset_of(EXPERIMENTS[name], "quick")[0].trials for name in EXPERIMENTS}
+    assert trials == {"write-b": 10, "write-abc": 3, "write-xyz": 3, "wipe": 3} and PRESETS["quick"].trials == 3
+    assert preset_of(EXPERIMENTS["write-b"], "standard")[0] == PRESETS["standard"]
+    assert preset_of(EXPERIMENTS["write-b"], TINY) == (TINY, "custom")
+    with pytest.raises(ExperimentError, match="unknown preset 'fast'"):
+        preset_of(EXPERIMENTS["write-b"], "fast")
 
 
 def test_wiping_keeps_the_papers_demonstrations_and_the_quick_preset_two_letters(tmp_path):

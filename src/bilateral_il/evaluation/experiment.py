@@ -140,6 +140,9 @@ class Experiment:
     """(upper, lower) autoregressive numbers of the hierarchies: experiment 2 used 5 and 1, experiment 4 5 and 5."""
     found_recipe: str | None = None
     """The departure from the paper run beside its recipe for the hierarchies when --recipes is not given."""
+    quick_trials: int | None = None
+    """Trials per condition at the quick preset in place of its 3 (None: 3): write-b's 12 s episodes afford the 10
+    a condition that issue 6 asks of a success rate within the preset's 15 minutes; wiping's and ABC's do not."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -312,7 +315,7 @@ RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 """What Proposed I under the found recipe is evaluated again with by default (run time only)."""
 
 EXPERIMENTS = {
-    "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE),
+    "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE, quick_trials=10),
     "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
     "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
@@ -720,6 +723,18 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     return trained, evaluated
 
 
+def preset_of(experiment: Experiment, preset_name: str | Preset) -> tuple[Preset, str]:
+    """The preset by name, with the experiment's own quick trials (a Preset passed in: as it is, named "custom")."""
+    if isinstance(preset_name, Preset):
+        return preset_name, "custom"
+    if preset_name not in PRESETS:
+        raise ExperimentError(f"unknown preset {preset_name!r}: expected one of {', '.join(PRESETS)}")
+    preset = PRESETS[preset_name]
+    if preset_name == "quick" and experiment.quick_trials:
+        preset = replace(preset, trials=experiment.quick_trials)
+    return preset, preset_name
+
+
 def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 0, force: bool = False,
                    progress: bool = True, gains_name: str = "sim", lower_from: Path | None = None,
                    tune: bool = False, only: list[str] | None = None, recipes: list[str] | None = None,
@@ -732,13 +747,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     processes of their own (one torch thread each; the runs and numbers are the same)."""
     if name not in EXPERIMENTS:
         raise ExperimentError(f"unknown experiment {name!r}: expected one of {', '.join(EXPERIMENTS)}")
-    if isinstance(preset_name, Preset):
-        preset, preset_name = preset_name, "custom"
-    elif preset_name in PRESETS:
-        preset = PRESETS[preset_name]
-    else:
-        raise ExperimentError(f"unknown preset {preset_name!r}: expected one of {', '.join(PRESETS)}")
     experiment = EXPERIMENTS[name]
+    preset, preset_name = preset_of(experiment, preset_name)
     if trials is not None:
         preset = replace(preset, trials=trials)
     if epochs is not None:
