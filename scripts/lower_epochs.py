@@ -1,7 +1,8 @@
 """How a hierarchy's closed-loop success moves with its lower layer's epoch: retrain the lower layer of a `bil
-experiment` run (the same data, settings and seed: the same weights, epoch by epoch) with a checkpoint every few
-epochs and no time budget, beside a copy of the run's upper layers, then evaluate every checkpoint on the same
-trials, at each upper-layer epoch asked for, with the goal floor and with the goal floor and the horizontal lag.
+experiment` run (every member of a lower ensemble; the same data, settings and seeds: the same weights, epoch by
+epoch) with a checkpoint every few epochs and no time budget, beside a copy of the run's upper layers, then evaluate
+every checkpoint on the same trials, at each upper-layer epoch asked for, under `bil experiment`'s run-time rows
+(RUN_TIME_ROWS: the goal floor, and the goal floor with the horizontal lag).
 
     python scripts/lower_epochs.py out/write-b-quick-lag "prop1-f2fl+upper-ar1+...+upper-e75" out/lower-epochs \
         --upper-checkpoints 300,180
@@ -20,9 +21,11 @@ import torch
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.training.runs import train_run
+from bilateral_il.evaluation.experiment import RUN_TIME_ROWS, recipe
+from bilateral_il.training.runs import layer_dirs, train_run
 
-ROWS = {"floor": {"goal_floor_mm": 0.5}, "floor-lag": {"goal_floor_mm": 0.5, "horizontal_lag_ms": 40.0}}
+ROWS = {name: {"goal_floor_mm": recipe(name).goal_floor_mm, "horizontal_lag_ms": recipe(name).horizontal_lag_ms}
+        for name in RUN_TIME_ROWS}
 
 
 def main() -> None:
@@ -45,7 +48,7 @@ def main() -> None:
     method, seed = results["methods"][args.key], results["seed"]
     source, run = Path(method["run_dir"]), args.out / "run"
     manifest, lower_cfg = (json.loads((source / d / "config.json").read_text()) for d in ("", "lower"))
-    if not (run / "lower" / "metrics.json").exists():
+    if not all((run / lower / "metrics.json").exists() for lower in layer_dirs(manifest, "lower")):
         shutil.rmtree(run, ignore_errors=True)
         run.mkdir(parents=True)
         shutil.copy(source / "config.json", run / "config.json")
@@ -55,7 +58,7 @@ def main() -> None:
         settings |= {"epochs": args.epochs} if args.epochs else {}
         data = Path(lower_cfg["data"])
         train_run(run, load_dataset(data), manifest["model"], manifest["scheme"], settings, seed, str(data),
-                  layer="lower", member=0)
+                  layer="lower")
 
     conditions = [{"paper_height_mm": float(h)} for h in args.heights.split(",")]
     trained = {float(c) for c in results["conditions"]["trained"]}

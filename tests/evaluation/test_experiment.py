@@ -399,19 +399,21 @@ def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp
 
     import torch
 
-    out = tmp_path / "exp"
-    run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["paper"])
+    out, key = tmp_path / "exp", "prop1-f2fl+lower-ens2"
+    run_experiment("write-b", TINY, out, seed=2, progress=False, only=["prop1-f2fl"], recipes=["lower-ens2"])
     script = Path(__file__).parents[2] / "scripts" / "lower_epochs.py"
-    r = subprocess.run([sys.executable, str(script), str(out), "prop1-f2fl", str(tmp_path / "sweep"), "--every", "1",
+    r = subprocess.run([sys.executable, str(script), str(out), key, str(tmp_path / "sweep"), "--every", "1",
                         "--epochs", "1", "--checkpoints", "1", "--heights", "45,60", "--trials", "1"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    load = lambda run: torch.load(run / "lower" / "checkpoints" / "epoch-000001.pt", weights_only=False)["model"]  # noqa: E731
-    retrained, original = load(tmp_path / "sweep" / "run"), load(out / "runs" / "prop1-f2fl")
-    assert all(torch.equal(retrained[k], original[k]) for k in original)  # stopped early, the run's weights at that epoch
-    for row in ("floor", "floor-lag"):
+    for lower in ("lower", "lower-seed3"):  # every member of the lower ensemble, at its own seed
+        load = lambda run: torch.load(run / lower / "checkpoints" / "epoch-000001.pt", weights_only=False)["model"]  # noqa: E731
+        retrained, original = load(tmp_path / "sweep" / "run"), load(out / "runs" / key)
+        assert all(torch.equal(retrained[k], original[k]) for k in original)  # stopped early: the run's weights then
+    for row in ("goal-floor", "goal-floor+horizontal-lag"):
         info = json.loads((tmp_path / "sweep" / f"eval-ulast-{row}" / "eval_info.json").read_text())
         passed = sum(e["success"] for e in info["per_episode"] if e["condition"]["paper_height_mm"] == 45.0)
         assert sorted({e["checkpoint"] for e in info["per_episode"]}) == [1]
+        assert (info["goal_floor_mm"], info["horizontal_lag_ms"]) == (0.5, 40.0 if "lag" in row else 0.0)
         assert f"upper epoch last, {row}: trials passed of 1 per lower epoch" in r.stdout
-    assert f"trained heights {passed} of 1, held out" in r.stdout.split("floor-lag:")[1]
+    assert f"trained heights {passed} of 1, held out" in r.stdout.split("horizontal-lag:")[1]
