@@ -21,11 +21,11 @@ import torch
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.experiment import RUN_TIME_ROWS, recipe
+from bilateral_il.evaluation.experiment import RUN_TIME_FIELDS, RUN_TIME_ROWS, recipe
 from bilateral_il.training.runs import layer_dirs, train_run
 
-ROWS = {name: {"goal_floor_mm": recipe(name).goal_floor_mm, "horizontal_lag_ms": recipe(name).horizontal_lag_ms}
-        for name in RUN_TIME_ROWS}
+# each row's run-time fields, which `evaluate` takes by the same names
+ROWS = {name: {field: getattr(recipe(name), field) for field in RUN_TIME_FIELDS} for name in RUN_TIME_ROWS}
 
 
 def main() -> None:
