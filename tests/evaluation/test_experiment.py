@@ -56,9 +56,9 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_ensemble"] == 4
-    assert json.loads((out / "runs" / found / "config.json").read_text())["layers"]["upper"][1:] == \
-        ["upper-seed4", "upper-seed5", "upper-seed6"]
-    assert json.loads((out / "runs" / found / "config.json").read_text())["layers"]["lower"] == ["lower", "lower-seed4"]
+    layers = json.loads((out / "runs" / found / "config.json").read_text())["layers"]
+    assert layers["upper"][1:] == ["upper-seed4", "upper-seed5", "upper-seed6"]
+    assert layers["lower"] == ["lower", "lower-seed4"]
     assert results["methods"][found]["data"] == str(out / "data-dart0-x1-rest2.5")  # demonstrations that rest longer
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
