@@ -21,11 +21,8 @@ import torch
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.experiment import RUN_TIME_FIELDS, RUN_TIME_ROWS, recipe
+from bilateral_il.evaluation.experiment import RUN_TIME_ROWS, recipe
 from bilateral_il.training.runs import layer_dirs, train_run
-
-# each row's run-time fields, which `evaluate` takes by the same names
-ROWS = {name: {field: getattr(recipe(name), field) for field in RUN_TIME_FIELDS} for name in RUN_TIME_ROWS}
 
 
 def main() -> None:
@@ -64,8 +61,9 @@ def main() -> None:
     trained = {float(c) for c in results["conditions"]["trained"]}
     checkpoints = [int(c) for c in args.checkpoints.split(",")]
     uppers = [int(u) for u in args.upper_checkpoints.split(",")] if args.upper_checkpoints else [None]
+    rows = {name: recipe(name).run_time(manifest["model"]) for name in RUN_TIME_ROWS}
     for upper in uppers:
-        for row, run_time in ROWS.items():
+        for row, run_time in rows.items():
             folder = args.out / f"eval-u{upper or 'last'}-{row}"
             info = json.loads((folder / "eval_info.json").read_text()) if (folder / "eval_info.json").exists() else \
                 evaluate(run, conditions, args.trials, seed, folder, preset(results["gains"]), checkpoints,

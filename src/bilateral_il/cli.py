@@ -805,7 +805,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--epochs", type=_positive_int, default=30, help="epochs per trial (default 30)")
     tu.add_argument("--checkpoint-every", type=_positive_int, default=5, help="pruning checks (default every 5)")
     tu.add_argument("--batch-size", type=_positive_int, default=16)
-    tu.add_argument("--chunk", type=_positive_int, default=100)
+    tu.add_argument("--chunk", type=_positive_int, default=None,
+                    help="truncated-BPTT chunk in model steps (default: whole sequences, as bil train)")
     tu.add_argument("--trials", type=_positive_int, default=20, help="trials in the study, all workers together")
     tu.add_argument("--storage", help="SQLAlchemy URL (default sqlite:///OUT/study.db), e.g. postgresql://…")
     tu.add_argument("--study-name", help="default MODEL-SCHEME-arN")
@@ -954,7 +955,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "
                          "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
-                         "upper-ens4+upper-e45+lower-e80+lower-ens2, the best found so far, and Proposed I under it "
+                         "upper-ens4+upper-e45+upper-angle-noise+upper-shift-descent+upper-shift-fine+"
+                         "upper-shift-plane+lower-e80+lower-ens2, the best found so far, and Proposed I under it "
                          "+goal-floor and +goal-floor+horizontal-lag): "
                          "paper, residual, upper-task (the upper layers on the tool tip's state, not the joints'), "
                          "dart, "

@@ -1,12 +1,14 @@
 """`bil experiment` end to end on a tiny preset: collect → train every core method → eval → report; a second call
 resumes (nothing retrained) and a different request in the same folder is refused."""
 
+import inspect
 import json
 from pathlib import Path
 
 import pytest
 
 from bilateral_il.cli import main
+from bilateral_il.evaluation.evaluate import evaluate
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
                                                _hierarchy_claims, _machine, preset_of, recipe_settings,
                                                run_experiment, selected_checkpoints)
@@ -109,6 +111,11 @@ def test_recipes_combine():
     lag = recipe("goal-floor+horizontal-lag")
     assert lag.horizontal_lag_ms == 40.0 and lag.goal_floor_mm == 0.5 and lag.run_time_only
     assert recipe("paper").horizontal_lag_ms == 0.0
+    # what evaluate takes, by its own names; the goal floor only under Proposed I, whose goals are follower states
+    assert lag.run_time("prop1") == {"interpolate": True, "upper_measure_every": 1, "horizontal_lag_ms": 40.0,
+                                     "goal_floor_mm": 0.5}
+    assert lag.run_time("lstm")["goal_floor_mm"] is None and lag.run_time("prop2")["horizontal_lag_ms"] == 40.0
+    assert set(lag.run_time("prop1")) <= set(inspect.signature(evaluate).parameters)
     lower = recipe("lower-x4+lower-aw")
     assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
     assert not lower.run_time_only and not recipe("dagger").run_time_only

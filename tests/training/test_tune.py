@@ -27,6 +27,9 @@ def test_tune_sqlite_default(small_dataset, tmp_path, capsys):
     study = optuna.load_study(study_name=out["study"], storage=f"sqlite:///{tmp_path / 't/study.db'}")
     assert all(t.state.is_finished() for t in study.trials)
     assert {"val_loss", "hold_baseline_val_loss"} <= set(study.best_trial.user_attrs)
+    # each trial trains as `bil train` does by default: back-propagating through whole sequences
+    trial_runs = sorted((tmp_path / "t/trials").glob("*/config.json"))
+    assert trial_runs and all(json.loads(c.read_text())["train"]["chunk"] is None for c in trial_runs)
 
 
 POSTGRES = os.environ.get("BIL_TEST_POSTGRES_URL")

@@ -50,7 +50,8 @@ def extrapolate(times: np.ndarray, losses: np.ndarray, target: float) -> float |
 def time_to_rule(episodes, model: str, scheme: str, sizes: dict, upper_sizes: dict, layer: str, ar: int,
                  budget_s: float, seed: int = 0, batch_size: int = 16, progress: bool = True) -> dict:
     model_cfg, grid = layer_configs(model, scheme, episodes[0].n_joints, sizes, upper_sizes)[layer]
-    cfg = TrainConfig(epochs=10**6, ar=ar, batch_size=batch_size, checkpoint_every=1, seed=seed)
+    # truncated BPTT in chunks of 100 steps (2 s), as the table in the README was measured
+    cfg = TrainConfig(epochs=10**6, ar=ar, batch_size=batch_size, checkpoint_every=1, seed=seed, chunk=100)
     data = layer_data(episodes, model_cfg, cfg, grid)
     target = min(RULE_FACTORS) * data.hold
     torch.manual_seed(seed)

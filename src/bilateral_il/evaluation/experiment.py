@@ -223,6 +223,12 @@ class Recipe:
         at their defaults it is the paper's recipe."""
         return replace(self, **{name: getattr(Recipe, name) for name in RUN_TIME_FIELDS}) == Recipe()
 
+    def run_time(self, model: str) -> dict:
+        """The run-time fields by the names `evaluate` takes them, for a method of `model`: the goal floor only for
+        Proposed I, whose lower layer's goals are follower states (the other methods' are not, or they have none)."""
+        fields = {name: getattr(self, name) for name in RUN_TIME_FIELDS}
+        return fields | ({} if model == "prop1" else {"goal_floor_mm": None})
+
     @property
     def hand(self) -> dict:
         """The operator's settings over its defaults (`collect(..., hand=)`)."""
@@ -301,7 +307,7 @@ SELECTION_TRIALS = 3
 
 
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e45" \
-    "+lower-e80+lower-ens2"
+    "+upper-angle-noise+upper-shift-descent+upper-shift-fine+upper-shift-plane+lower-e80+lower-ens2"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
 for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
 `goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
@@ -640,8 +646,8 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     """Evaluate (or read back) one trained job at every condition into out/eval/<key>: what results.json keeps of
     it beside its training. `trajectories` (write-xyz): a direct-teaching trajectory per height drives the lower
     layer."""
-    chosen, run, eval_dir = recipe(job.recipe_name), job.run, out / "eval" / job.key
-    interpolate, every = chosen.interpolate, chosen.upper_measure_every
+    run, eval_dir = job.run, out / "eval" / job.key
+    run_time = recipe(job.recipe_name).run_time(job.method.model)
     # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
     # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
     # loss: the upper's validation loss at AR 5 is no guide to the closed loop (its best epoch wrote worse B's).
@@ -649,20 +655,18 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     selected, ckpts = _tested_checkpoints(run, preset, on_upper)
     if trajectories is None:
         info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                interpolate, progress=progress, upper_measure_every=every,
-                                                checkpoints_of="upper" if on_upper else "lower",
-                                                goal_floor_mm=chosen.goal_floor_mm if job.method.model == "prop1"
-                                                else None, horizontal_lag_ms=chosen.horizontal_lag_ms)
+                                                progress=progress, checkpoints_of="upper" if on_upper else "lower",
+                                                **run_time)
         per_condition = info["per_condition"]
     else:
         per_condition = {}
         for cond in conditions:
             trajectory, duration_s = trajectories[next(iter(cond.values()))]
             sub = eval_dir / condition_key(cond)
-            info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts, interpolate,
-                                               trajectory, progress,
+            info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts,
+                                               drive_lower_with=trajectory, progress=progress,
                                                task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s},
-                                               horizontal_lag_ms=chosen.horizontal_lag_ms)
+                                               **run_time)
             per_condition.update(info["per_condition"])
     metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
     return {"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},

@@ -25,9 +25,9 @@ class TrainConfig:
     """N, the autoregressive number: ground truth when t mod N == 0, the model's own prediction otherwise."""
     lr: float = 3e-3
     batch_size: int = 16
-    chunk: int | None = 100
-    """BPTT chunk in model steps (one Adam update per chunk, state and t carried on); None back-propagates
-    through the whole sequence."""
+    chunk: int | None = None
+    """BPTT chunk in model steps (one Adam update per chunk, state and t carried on); None, as `bil train` and
+    `bil experiment` train, back-propagates through the whole sequence."""
     checkpoint_every: int = 10
     seed: int = 0
     val_fraction: float = 0.2
