@@ -54,8 +54,11 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert floor_eval["run"] == str(out / "runs" / found)
     lag_eval = json.loads((out / "eval" / lag / "eval_info.json").read_text())
     assert (lag_eval["goal_floor_mm"], lag_eval["horizontal_lag_ms"], lag_eval["run"]) == (0.5, 40.0, floor_eval["run"])
-    assert results["methods"][found]["settings"]["upper_input_noise"] == 0.2
-    assert results["methods"][found]["settings"]["upper_height_shifts_mm"] == [-12.0, 12.0]
+    settings = results["methods"][found]["settings"]  # the later parts of a combination win (upper-angle-noise ...)
+    assert (settings["upper_input_noise"], settings["upper_velocity_noise"], settings["upper_torque_noise"]) == \
+        (0.05, 0.2, 0.2)
+    assert settings["upper_height_shifts_mm"] == [-12.0, -6.0, 6.0, 12.0]
+    assert settings["upper_height_shift_descent"] is True and settings["upper_height_shift_plane_mm"] == 10.0
     assert results["methods"][found]["settings"]["lower_input_noise"] == 0.2
     assert results["methods"][found]["settings"]["upper_ensemble"] == 4
     layers = json.loads((out / "runs" / found / "config.json").read_text())["layers"]
