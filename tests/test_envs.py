@@ -2,6 +2,7 @@
 
 import gymnasium
 import numpy as np
+import pytest
 
 import bilateral_il.envs  # noqa: F401 (registers the ids)
 from bilateral_il.control import preset
@@ -31,3 +32,17 @@ def test_replaying_a_demonstration_through_the_env_is_judged_a_success():
         _, _, done, _, info = env.step(leader[min(t + 1, len(leader) - 1)])
         t += 1
     assert info["is_success"], info["judge"]["reasons"]
+
+
+def test_the_env_shapes_the_command_as_bil_eval_does():
+    """With horizontal_lag_ms the angles sent put the tip where the action of 40 ms before put it horizontally."""
+    envs = [gymnasium.make("bilateral_il/WriteB-v0", duration_s=0.4, perturb=False, horizontal_lag_ms=lag)
+            for lag in (0.0, 40.0)]
+    obs = [env.reset(seed=0)[0] for env in envs]
+    action = obs[0].copy()
+    for _ in range(10):  # the base joint swings the tip sideways, 10 mrad a model period
+        action[0] += 0.01
+        obs = [env.step(action)[0] for env in envs]
+    plain, lagged = obs
+    assert plain[0] - lagged[0] == pytest.approx(0.02, abs=0.005)  # two model periods behind
+    assert lagged[0] > action[0] - 0.1  # and still following

@@ -312,7 +312,8 @@ FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+lon
 for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
 `goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
 preset's). Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
-speed.
+speed. The upper layers' small angle noise and height shifts 6 mm apart, from the hover pose and along the paper, are
+what the standard preset's four B's a trial need (K's parts in docs/closed-loop.md).
 Wiping runs the paper's recipe alone: it wipes 40 of 50 trials without a training budget, the writing recipe's
 height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
 preset."""
