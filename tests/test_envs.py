@@ -46,5 +46,5 @@ def test_the_env_shapes_the_command_as_bil_eval_does():
     plain, lagged = obs
     assert plain[0] - lagged[0] == pytest.approx(0.02, abs=0.005)  # two model periods behind
     assert lagged[0] > action[0] - 0.1  # and still following
-    with pytest.raises(ValueError, match="horizontal_lag_ms 500 is out of range"):
+    with pytest.raises(ValueError, match=r"horizontal_lag_ms must lie in \[0, 100\], got 500"):
         gymnasium.make("bilateral_il/WriteB-v0", horizontal_lag_ms=500.0)

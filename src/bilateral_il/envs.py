@@ -17,7 +17,7 @@ from gymnasium import spaces
 from .control import preset
 from .evaluation.evaluate import judge
 from .operator import Task, make_operator
-from .runtime.autonomous import MAX_HORIZONTAL_LAG_MS, AutonomousRig, Perturbation
+from .runtime.autonomous import AutonomousRig, Perturbation, check_horizontal_lag
 from .sim import inverse
 
 
@@ -30,9 +30,7 @@ class BilateralEnv(gymnasium.Env):
         condition = {"paper_height_mm": paper_height_mm} if task == "write" else {"tilt_deg": tilt_deg}
         self.task = Task(task, text, repetitions, **condition)
         self.gains, self.duration_s, self.perturb = preset(gains), duration_s, perturb
-        if not 0.0 <= horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
-            raise ValueError(f"horizontal_lag_ms {horizontal_lag_ms:g} is out of range: valid is 0 to "
-                             f"{MAX_HORIZONTAL_LAG_MS:g} ms")
+        check_horizontal_lag(horizontal_lag_ms)  # at make(), not first at reset()
         self.interpolate, self.horizontal_lag_ms = interpolate, horizontal_lag_ms
         operator, self.strokes = make_operator(self.task, np.zeros(3))
         self.q0 = inverse(operator.start_position_m)

@@ -314,9 +314,9 @@ for the hierarchies of the writing experiments when --recipes is not given (Prop
 preset's). Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
 speed. The upper layers' small angle noise and height shifts 6 mm apart, from the hover pose and along the paper, are
 what the standard preset's four B's a trial need (K's parts in docs/closed-loop.md).
-Wiping runs the paper's recipe alone: it wiped 40 of 50 trials without a training budget (20 of 50 on a later machine), the writing recipe's
-height shifts and rest are about the pen, and its 4x demonstrations of the long wiping episodes do not fit the quick
-preset."""
+Wiping runs the paper's recipe alone: it wiped 40 of 50 trials without a training budget (20 of 50 on a later
+machine), the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations of the long
+wiping episodes do not fit the quick preset."""
 
 RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 """What Proposed I under the found recipe is evaluated again with by default (run time only)."""

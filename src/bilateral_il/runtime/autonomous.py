@@ -25,6 +25,11 @@ SATURATION_LIMIT_S = 1.0  # spec §5.2: warn if |τ^m| stays at the limit for mo
 JOINT_RANGE_MARGIN_RAD = 0.05  # commands a little beyond the range are still the model's business
 
 
+def check_horizontal_lag(horizontal_lag_ms: float) -> None:
+    if not 0.0 <= horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
+        raise ValueError(f"horizontal_lag_ms must lie in [0, {MAX_HORIZONTAL_LAG_MS:g}], got {horizontal_lag_ms}")
+
+
 @dataclass(frozen=True)
 class Perturbation:
     """What a real rig would vary between trials (spec §12 point 11)."""
@@ -54,8 +59,7 @@ class AutonomousRig:
     def __init__(self, scene: SceneConfig, gains: Gains, q0: np.ndarray, max_steps: int,
                  perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
                  interpolate: bool = True, horizontal_lag_ms: float = 0.0):
-        if not 0.0 <= horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
-            raise ValueError(f"horizontal_lag_ms must lie in [0, {MAX_HORIZONTAL_LAG_MS:g}], got {horizontal_lag_ms}")
+        check_horizontal_lag(horizontal_lag_ms)
         self.rig = Rig(perturbed_scene(scene, perturbation), gains, "autonomous",
                        sensor_noise_rad=perturbation.sensor_noise_rad, rng=rng if perturbation.sensor_noise_rad else None)
         self.rig.reset(np.asarray(q0, float) + np.asarray(perturbation.start_offset_rad))
