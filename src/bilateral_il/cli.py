@@ -950,7 +950,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
                          "short of its epochs stops at the first epoch past it and is reported so (default the "
-                         "preset's: quick 300, standard 300, paper 250; 0: none)")
+                         "preset's: quick 300, standard 300, paper 200; 0: none)")
     ex.add_argument("--recipes", default=None,
                     help="run each method under each of these recipes (the ablation; default: every method under "
                          "paper, and in the writing experiments the hierarchies also under "

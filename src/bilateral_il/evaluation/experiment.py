@@ -89,7 +89,7 @@ PRESETS = {
     "standard": Preset(episodes_per_condition=3, letters=None, epochs=150, upper_epochs=1500, checkpoint_every=10,
                        trials=10, selection=1, size_scale=0.5, methods="study", train_budget_s=300.0),
     "paper": Preset(episodes_per_condition=10, letters=None, epochs=300, upper_epochs=3000, checkpoint_every=10,
-                    trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=250.0),
+                    trials=1, selection=5, size_scale=1.0, methods="all", tune_trials=20, train_budget_s=200.0),
 }
 
 # The paper's Optuna results (spec-models §6), by experiment task: node sizes per method.
