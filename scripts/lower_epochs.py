@@ -21,7 +21,8 @@ import torch
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.experiment import RUN_TIME_ROWS, recipe
+from bilateral_il.evaluation.experiment import RUN_TIME_ROWS
+from bilateral_il.evaluation.recipes import recipe
 from bilateral_il.training.runs import layer_dirs, train_run
 
 

@@ -19,7 +19,8 @@ from pathlib import Path
 import torch
 
 from bilateral_il.data import load_dataset
-from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, recipe, recipe_settings
+from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, recipe_settings
+from bilateral_il.evaluation.recipes import recipe
 from bilateral_il.training.runs import layer_names, train_run, write_hierarchy_manifest
 
 

@@ -22,7 +22,7 @@ def test_help_and_version():
 
 
 def test_experiment_help_lists_every_recipe_and_the_default():
-    from bilateral_il.evaluation.experiment import FOUND_RECIPE, RECIPES
+    from bilateral_il.evaluation.recipes import FOUND_RECIPE, RECIPES
 
     text = " ".join(bil("experiment", "--help").stdout.split()).replace("- ", "-")  # argparse wraps lines, also at hyphens
     assert FOUND_RECIPE in text, "the --recipes help names another default"

@@ -545,6 +545,8 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .evaluation.recipes import FOUND_RECIPE, recipes_help  # no torch or MuJoCo: help stays quick
+
     p = _Parser(
         prog="bil",
         description="Bilateral control-based imitation learning on a simulated 4ch teleoperation rig "
@@ -951,38 +953,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
                          "short of its epochs stops at the first epoch past it and is reported so (default the "
                          "preset's: quick 300, standard 300, paper 200; 0: none)")
-    ex.add_argument("--recipes", default=None,
-                    help="run each method under each of these recipes (the ablation; default: every method under "
-                         "paper, and in the writing experiments the hierarchies also under "
-                         "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+"
-                         "upper-ens4+upper-e45+upper-angle-noise+upper-shift-descent+upper-shift-fine+"
-                         "upper-shift-plane+lower-e80+lower-ens2, the best found so far, and Proposed I under it "
-                         "+goal-floor and +goal-floor+horizontal-lag): "
-                         "paper, residual, upper-task (the upper layers on the tool tip's state, not the joints'), "
-                         "dart, "
-                         "more-data, lower-x4, passing-demos (a demonstration that fails the judge against its own "
-                         "strokes recorded again), hold, horizontal-lag (run time: the tip's horizontal command 40 ms "
-                         "behind the prediction), lower-ar5, upper-ar1, upper-b8, angle-weight, "
-                         "lower-aw, lower-tbptt (the lower layer's BPTT truncated to 100 steps), upper-noise, "
-                         "upper-angle-noise (noise 0.05 on the angles, 0.2 on velocities "
-                         "and torques), upper-shift, upper-shift-descent (with upper-shift: the shifted sequences "
-                         "start from the hover pose), upper-shift-fine (shifts of -12, -6, 6, 12 mm instead), "
-                         "goal-dip (the lower layer on goals moved up to 10 mm under the paper), landing-dip (the "
-                         "lower layer on the first landing's goal up to a period's descent under the paper), "
-                         "landing-dip3 (over that period and the two after it), long-rest, "
-                         "slow-landing (the first descent at 12.5 mm/s, not 25), upper-shift-plane (with upper-shift: the "
-                         "shifted sequences also moved up to 10 mm along the paper), "
-                         "upper-e200, upper-e75 (75 %% of the preset's upper "
-                         "epochs), upper-e50 (50 %%), upper-e45 (45 %%), upper-e25 (25 %%), lower-e80 (80 %% of the "
-                         "preset's epochs for a hierarchy's lower layer), "
-                         "upper-ens4 (4 upper layers, their goals averaged), "
-                         "upper-ens8 (8 of them), lower-ens2 (2 lower layers, their "
-                         "commands averaged), lower-ens3 (3 of them), lower-shift (the lower layer also on its "
-                         "sequences moved 6 mm up and down), upper-select (4 upper "
-                         "layers, the one whose closed-loop rollouts at the trained conditions pass most kept), "
-                         "time-warp, goal-noise, lower-noise, dagger, measure-every-5 (run time), goal-floor (run "
-                         "time: the goal at most 0.5 mm under the touching pen), or "
-                         "combinations such as upper-noise+measure-every-5; results are keyed <method>+<recipe>")
+    ex.add_argument("--recipes", default=None, metavar="R[,R...]",
+                    help=("run each method under each of these recipes (the ablation; default: every method under "
+                          f"paper, and in the writing experiments the hierarchies also under {FOUND_RECIPE}, the best "
+                          "found so far, and Proposed I under it +goal-floor and +goal-floor+horizontal-lag): "
+                          f"{recipes_help()}; or combinations such as upper-noise+measure-every-5; results are keyed "
+                          "<method>+<recipe>").replace("%", "%%"))
     ex.add_argument("--jobs", type=_positive_int, default=2,
                     help="train and evaluate this many runs or layers at once (a hierarchy's lower layer and "
                          "each upper layer apart; a method is evaluated once trained), each on its own process with "

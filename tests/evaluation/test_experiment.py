@@ -1,17 +1,16 @@
 """`bil experiment` end to end on a tiny preset: collect → train every core method → eval → report; a second call
 resumes (nothing retrained) and a different request in the same folder is refused."""
 
-import inspect
 import json
 from pathlib import Path
 
 import pytest
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.evaluate import evaluate
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
                                                _hierarchy_claims, _machine, preset_of, recipe_settings,
                                                run_experiment, selected_checkpoints)
+from bilateral_il.evaluation.recipes import recipe
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -100,42 +99,7 @@ def test_unknown_methods_and_recipes_are_refused_before_any_work(tmp_path, capsy
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
-def test_recipes_combine():
-    from bilateral_il.evaluation.experiment import recipe
-
-    both = recipe("more-data+residual+hold")
-    assert both.data_scale == 4 and both.train == {"residual": True} and not both.interpolate
-    assert recipe("paper") == recipe("paper+paper")
-    run_time = recipe("measure-every-5+hold")
-    assert run_time.run_time_only and run_time.upper_measure_every == 5 and not run_time.interpolate
-    assert not recipe("upper-noise+measure-every-5").run_time_only
-    floor = recipe("lower-aw+goal-floor")
-    assert floor.goal_floor_mm == 0.5 and recipe("goal-floor").run_time_only and recipe("paper").goal_floor_mm is None
-    lag = recipe("goal-floor+horizontal-lag")
-    assert lag.horizontal_lag_ms == 40.0 and lag.goal_floor_mm == 0.5 and lag.run_time_only
-    assert recipe("paper").horizontal_lag_ms == 0.0
-    # what evaluate takes, by its own names; the goal floor only under Proposed I, whose goals are follower states
-    assert lag.run_time("prop1") == {"interpolate": True, "upper_measure_every": 1, "horizontal_lag_ms": 40.0,
-                                     "goal_floor_mm": 0.5}
-    assert lag.run_time("lstm")["goal_floor_mm"] is None and lag.run_time("prop2")["horizontal_lag_ms"] == 40.0
-    assert set(lag.run_time("prop1")) <= set(inspect.signature(evaluate).parameters)
-    lower = recipe("lower-x4+lower-aw")
-    assert lower.lower_data_scale == 4 and lower.data_scale == 1 and lower.train == {"lower_angle_weight": 10.0}
-    assert not lower.run_time_only and not recipe("dagger").run_time_only
-    assert recipe("lower-aw+lower-tbptt").train == {"lower_angle_weight": 10.0, "lower_chunk": 100}
-    rest = recipe("long-rest+lower-x4")
-    assert rest.rest_s == 2.5 and rest.lower_data_scale == 4 and not rest.run_time_only and recipe("paper").rest_s is None
-    landing = recipe("long-rest+slow-landing")
-    assert landing.hand == {"rest_s": 2.5, "first_descend_speed_m_s": 0.0125} and recipe("paper").hand == {}
-    assert not recipe("slow-landing").run_time_only
-    select = recipe("upper-select+upper-e200+lower-x4")
-    assert select.upper_candidates == 4 and select.train == {"upper_epochs": 200} and select.lower_data_scale == 4
-    assert not select.run_time_only and recipe("paper").upper_candidates == 1
-    ensemble = recipe("upper-ens4+upper-e75+lower-noise")
-    assert ensemble.train == {"upper_ensemble": 4, "lower_input_noise": 0.2} and ensemble.upper_epoch_scale == 0.75
-    assert not recipe("upper-e75").run_time_only and recipe("paper").upper_epoch_scale == 1.0
-    assert recipe("upper-ens8+upper-e50").train == {"upper_ensemble": 8}
-    assert recipe("upper-ens8+upper-e50").upper_epoch_scale == 0.5
+def test_recipe_settings_scale_a_hierarchys_epochs():
     prop1 = EXPERIMENTS["write-b"].methods("core")[0]  # eight upper layers at 100 of quick's 400 epochs
     eight = recipe_settings(prop1, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("upper-ens8+upper-e25"))
     assert (eight["upper_ensemble"], eight["upper_epochs"]) == (8, 100)
@@ -143,22 +107,6 @@ def test_recipes_combine():
     assert (fitted["epochs"], fitted["upper_epochs"]) == (24, 180) and not recipe("lower-e80").run_time_only
     lstm = EXPERIMENTS["write-b"].methods("core")[1]  # a flat model has no lower layer: its epochs stay
     assert recipe_settings(lstm, EXPERIMENTS["write-b"], PRESETS["quick"], recipe("lower-e80"))["epochs"] == 30
-    angles = recipe(FOUND_RECIPE + "+upper-angle-noise").train  # the later recipe's settings win
-    assert [angles[f"upper_{k}_noise"] for k in ("input", "velocity", "torque")] == [0.05, 0.2, 0.2]
-    descent = recipe("upper-shift+upper-shift-descent")
-    assert descent.train == {"upper_height_shifts_mm": [-12.0, 12.0], "upper_height_shift_descent": True}
-    with pytest.raises(ExperimentError, match="add upper-shift"):
-        recipe("upper-shift-descent")
-    assert recipe("upper-shift+upper-shift-plane").train["upper_height_shift_plane_mm"] == 10.0
-    with pytest.raises(ExperimentError, match="add upper-shift"):
-        recipe("upper-shift-plane")
-    for clash in ("upper-ens4+upper-select", "dagger+upper-ens4", "upper-ens8+upper-select"):
-        with pytest.raises(ExperimentError, match="does not combine"):
-            recipe(clash)
-    assert recipe("lower-ens3+upper-ens8").train == {"lower_ensemble": 3, "upper_ensemble": 8}
-    for clash, layers in (("upper-ens4+upper-ens8", "upper"), ("lower-ens2+upper-ens4+lower-ens3", "lower")):
-        with pytest.raises(ExperimentError, match=f"both set the number of {layers} layers"):
-            recipe(clash)
 
 
 def test_a_lower_layer_can_train_on_more_demonstrations_than_its_upper_layer(tmp_path):

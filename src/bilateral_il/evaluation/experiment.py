@@ -32,10 +32,11 @@ from ..data import load_dataset
 from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
 from ..operator import Task
-from ..operator.collect import collect, default_repetitions, hand_overrides
+from ..operator.collect import collect, default_repetitions
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
 from .evaluate import condition_key, demonstration_failure, evaluate
+from .recipes import FOUND_RECIPE, RECIPES, ExperimentError, Recipe, recipe
 from .select import select_upper
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
@@ -175,148 +176,8 @@ class Experiment:
         return [Task("wipe", repetitions=default_repetitions(self.kind, ""), tilt_deg=c) for c in conditions]
 
 
-@dataclass(frozen=True)
-class Recipe:
-    """A departure from the paper's recipe (issue 6's ablations), applied on top of every method it runs with;
-    "paper" departs from nothing. Results of a recipe are keyed `<method>+<recipe>`."""
-
-    dart_force_n: float = 0.0
-    """Collect with DART-style pushes on the follower's tool (`bil collect --dart-force-n`)."""
-    data_scale: int = 1
-    """Demonstrations per condition, times the preset's."""
-    rest_s: float | None = None
-    """Collect with the hand holding still this long after the last lift (`bil collect --rest-s`; None: 0.5 s)."""
-    first_descent_mm_s: float | None = None
-    """Collect with the first descent at this speed (`bil collect --first-descent-mm-s`; None: 25 mm/s)."""
-    lower_data_scale: int = 1
-    """A hierarchy's lower layer trains on this many times the demonstrations of its upper layer."""
-    passing_demos: bool = False
-    """Collect only demonstrations that pass the judge against the operator's own strokes (`bil collect
-    --passing-only`)."""
-    train: dict = field(default_factory=dict)
-    """`bil train` options over the method's (residual, ar, upper_epochs, …)."""
-    interpolate: bool = True
-    """Run time: interpolate the 50 Hz command over its 20 ms (False: hold it)."""
-    upper_measure_every: int = 1
-    """Run time: a hierarchy's upper layer reads the measured state at every N-th refresh (`bil eval
-    --upper-measure-every`)."""
-    horizontal_lag_ms: float = 0.0
-    """Run time: the angles sent put the tip where the prediction of this many ms earlier put it horizontally (`bil
-    eval --horizontal-lag-ms`)."""
-    goal_floor_mm: float | None = None
-    """Run time: while the pen touches, a Proposed I lower layer's goal lies at most this far under the tip (`bil
-    eval --goal-floor-mm`); the other methods, whose goals are not follower states or who have none, run without."""
-    dagger_rounds: int = 0
-    """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
-    epochs each, clock labels)."""
-    upper_candidates: int = 1
-    """A hierarchy trains this many upper layers (seeds seed, seed + 1, …) and keeps the one whose closed-loop
-    rollouts at the trained conditions pass most (evaluation/select.py)."""
-    upper_epoch_scale: float = 1.0
-    """A hierarchy's upper layer trains this share of the preset's upper epochs."""
-    lower_epoch_scale: float = 1.0
-    """A hierarchy's lower layer trains this share of the preset's epochs."""
-
-    @property
-    def run_time_only(self) -> bool:
-        """Changes nothing before evaluation, so it shares the run trained without it: with its run-time fields
-        at their defaults it is the paper's recipe."""
-        return replace(self, **{name: getattr(Recipe, name) for name in RUN_TIME_FIELDS}) == Recipe()
-
-    def run_time(self, model: str) -> dict:
-        """The run-time fields by the names `evaluate` takes them, for a method of `model`: the goal floor only for
-        Proposed I, whose lower layer's goals are follower states (the other methods' are not, or they have none)."""
-        fields = {name: getattr(self, name) for name in RUN_TIME_FIELDS}
-        return fields | ({} if model == "prop1" else {"goal_floor_mm": None})
-
-    @property
-    def hand(self) -> dict:
-        """The operator's settings over its defaults (`collect(..., hand=)`)."""
-        return hand_overrides(self.rest_s, self.first_descent_mm_s)
-
-
-RUN_TIME_FIELDS = ("interpolate", "upper_measure_every", "horizontal_lag_ms", "goal_floor_mm")
-"""The Recipe fields that act only when the trained model runs."""
-
-RECIPES = {
-    "paper": Recipe(),
-    "residual": Recipe(train={"residual": True}),
-    # the upper layers on the tool tip's state, not the joints': a letter is the same path at every paper height
-    "upper-task": Recipe(train={"upper_task_space": True}),
-    "dart": Recipe(dart_force_n=0.3),
-    "more-data": Recipe(data_scale=4),
-    "lower-x4": Recipe(lower_data_scale=4),
-    # a demonstration that fails the judge against its own strokes is recorded again, as an operator repeats it
-    "passing-demos": Recipe(passing_demos=True),
-    "hold": Recipe(interpolate=False),
-    # the follower draws larger than its command: its horizontal command two model periods behind the prediction
-    "horizontal-lag": Recipe(horizontal_lag_ms=40.0),
-    "measure-every-5": Recipe(upper_measure_every=5),
-    # the goal at most 0.5 mm under the touching tip, as in the demonstrations: no slide as the pen lands
-    "goal-floor": Recipe(goal_floor_mm=0.5),
-    "upper-noise": Recipe(train={"upper_input_noise": 0.2}),
-    # after upper-noise in a combination: the angles' noise small, so that the paper's height stays readable
-    "upper-angle-noise": Recipe(train={"upper_input_noise": 0.05, "upper_velocity_noise": 0.2,
-                                       "upper_torque_noise": 0.2}),
-    "upper-b8": Recipe(train={"upper_batch_size": 8}),
-    "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}),
-    "goal-noise": Recipe(train={"goal_noise": 0.05}),
-    "lower-noise": Recipe(train={"lower_input_noise": 0.2}),
-    "goal-dip": Recipe(train={"lower_goal_dip_mm": 10.0}),
-    # the goal of the first landing's period (landing-dip3: and of the two after it) up to a period's descent under
-    # the paper, as an upper layer that cannot see the paper sets it
-    "landing-dip": Recipe(train={"lower_goal_landing_dip_periods": 1}),
-    "landing-dip3": Recipe(train={"lower_goal_landing_dip_periods": 3}),
-    "lower-ar5": Recipe(train={"ar": 5}),
-    "upper-ar1": Recipe(train={"upper_ar": 1}),
-    "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3),
-    "angle-weight": Recipe(train={"angle_weight": 10.0}),
-    "lower-aw": Recipe(train={"lower_angle_weight": 10.0}),
-    # truncated BPTT for the lower layer: an update per 2 s of sequence, not per whole sequence
-    "lower-tbptt": Recipe(train={"lower_chunk": 100}),
-    "upper-shift": Recipe(train={"upper_height_shifts_mm": [-12.0, 12.0]}),
-    # after upper-shift in a combination: the shifted sequences start from the hover pose, as a held-out height does
-    "upper-shift-descent": Recipe(train={"upper_height_shift_descent": True}),
-    # instead of upper-shift: shifts 6 mm apart, so that no height lies 12 mm from the next one trained
-    "upper-shift-fine": Recipe(train={"upper_height_shifts_mm": [-12.0, -6.0, 6.0, 12.0]}),
-    # with upper-shift: the shifted sequences also moved along the paper, up to 10 mm in x and y
-    "upper-shift-plane": Recipe(train={"upper_height_shift_plane_mm": 10.0}),
-    # the lower layer on its sequences moved 6 mm up and down too, so that it writes between the trained heights
-    "lower-shift": Recipe(train={"lower_height_shifts_mm": [-6.0, 6.0]}),
-    "long-rest": Recipe(rest_s=2.5),
-    # the first landing at half the speed: the upper layer's goal, 0.4 s ahead, then dips half as far into the paper
-    "slow-landing": Recipe(first_descent_mm_s=12.5),
-    "upper-e200": Recipe(train={"upper_epochs": 200}),
-    "upper-select": Recipe(upper_candidates=4),
-    "upper-e75": Recipe(upper_epoch_scale=0.75),
-    "upper-e50": Recipe(upper_epoch_scale=0.5),
-    "upper-e45": Recipe(upper_epoch_scale=0.45),
-    "upper-e25": Recipe(upper_epoch_scale=0.25),  # with upper-ens8: eight upper layers in the time of four at 180
-    # the lower layer's epochs within the quick preset's 300 s here, so that no budget (the machine's speed) ends it
-    "lower-e80": Recipe(lower_epoch_scale=0.8),
-    "upper-ens4": Recipe(train={"upper_ensemble": 4}),
-    # instead of upper-ens4: eight upper layers, as a seed's four can all err alike at a held-out landing
-    "upper-ens8": Recipe(train={"upper_ensemble": 8}),
-    "lower-ens2": Recipe(train={"lower_ensemble": 2}),
-    # instead of lower-ens2: three lower layers, as a seed's two can both draw letters too large at a held-out height
-    "lower-ens3": Recipe(train={"lower_ensemble": 3}),
-}
-
 SELECTION_TRIALS = 3
 """Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
-
-
-FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e45" \
-    "+upper-angle-noise+upper-shift-descent+upper-shift-fine+upper-shift-plane+lower-e80+lower-ens2"
-"""Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
-for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
-`goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
-preset's). Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
-speed. The upper layers' small angle noise and height shifts 6 mm apart, from the hover pose and along the paper, are
-what the standard preset's four B's a trial need (K's parts in docs/closed-loop.md).
-Wiping runs the paper's recipe alone: it wiped 40 of 50 trials without a training budget (20 of 50 on a later
-machine), the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations of the long
-wiping episodes do not fit the quick preset."""
 
 RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 """What Proposed I under the found recipe is evaluated again with by default (run time only)."""
@@ -327,48 +188,6 @@ EXPERIMENTS = {
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
     "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
 }
-
-
-def recipe(name: str) -> Recipe:
-    """A recipe by name; `a+b` combines recipes a and b."""
-    parts = name.split("+")
-    bad = [p for p in parts if p not in RECIPES]
-    if bad:
-        raise ExperimentError(f"--recipes {bad[0]!r}: expected some of {', '.join(RECIPES)} (combined with +)")
-    out = Recipe()
-    for r in (RECIPES[p] for p in parts):
-        out = Recipe(dart_force_n=max(out.dart_force_n, r.dart_force_n), data_scale=out.data_scale * r.data_scale,
-                     rest_s=r.rest_s if r.rest_s is not None else out.rest_s,
-                     first_descent_mm_s=r.first_descent_mm_s if r.first_descent_mm_s is not None
-                     else out.first_descent_mm_s,
-                     lower_data_scale=out.lower_data_scale * r.lower_data_scale,
-                     passing_demos=out.passing_demos or r.passing_demos, train=out.train | r.train,
-                     interpolate=out.interpolate and r.interpolate,
-                     horizontal_lag_ms=max(out.horizontal_lag_ms, r.horizontal_lag_ms),
-                     upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
-                     goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
-                     dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
-                     upper_candidates=max(out.upper_candidates, r.upper_candidates),
-                     upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale,
-                     lower_epoch_scale=out.lower_epoch_scale * r.lower_epoch_scale)
-    for size in ("upper_ensemble", "lower_ensemble"):
-        sizes = [p for p in parts if size in RECIPES[p].train]
-        if len(set(sizes)) > 1:
-            raise ExperimentError(f"--recipes {name!r}: {sizes[0]} and {sizes[1]} both set the number of "
-                                  f"{size.split('_')[0]} layers; keep one")
-    if (out.train.get("upper_ensemble") or 1) > 1 and (out.upper_candidates > 1 or out.dagger_rounds):
-        raise ExperimentError(f"--recipes {name!r}: an upper-layer ensemble (upper-ens4, upper-ens8) does not "
-                              "combine with upper-select or dagger, which choose or refine one upper layer")
-    if out.train.get("upper_height_shift_plane_mm") and not out.train.get("upper_height_shifts_mm"):
-        raise ExperimentError(f"--recipes {name!r}: upper-shift-plane moves upper-shift's sequences; add upper-shift")
-    if out.train.get("upper_height_shift_descent") and not out.train.get("upper_height_shifts_mm"):
-        raise ExperimentError(f"--recipes {name!r}: upper-shift-descent changes how upper-shift shifts; "
-                              "add upper-shift")
-    return out
-
-
-class ExperimentError(ValueError):
-    """An experiment folder that cannot be used as asked; the message says why."""
 
 
 def method_settings(method: Method, experiment: Experiment, preset: Preset) -> dict:
