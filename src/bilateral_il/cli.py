@@ -953,7 +953,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
                          "short of its epochs stops at the first epoch past it and is reported so (default the "
                          "preset's: quick 300, standard 300, paper 200; 0: none)")
-    ex.add_argument("--recipes", default=None, metavar="R[,R...]",
+    ex.add_argument("--recipes", default=None, metavar="R,R,...",
                     help=("run each method under each of these recipes (the ablation; default: every method under "
                           f"paper, and in the writing experiments the hierarchies also under {FOUND_RECIPE}, the best "
                           "found so far, and Proposed I under it +goal-floor and +goal-floor+horizontal-lag): "

@@ -7,10 +7,9 @@ from pathlib import Path
 import pytest
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.experiment import (EXPERIMENTS, FOUND_RECIPE, PRESETS, ExperimentError, Preset,
-                                               _hierarchy_claims, _machine, preset_of, recipe_settings,
-                                               run_experiment, selected_checkpoints)
-from bilateral_il.evaluation.recipes import recipe
+from bilateral_il.evaluation.experiment import (EXPERIMENTS, PRESETS, Preset, _hierarchy_claims, _machine, preset_of,
+                                               recipe_settings, run_experiment, selected_checkpoints)
+from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)

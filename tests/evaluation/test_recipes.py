@@ -1,3 +1,5 @@
+"""Recipes by name: how they combine, what they refuse, and that the CLI's help can list them cheaply."""
+
 import inspect
 import subprocess
 import sys
@@ -5,7 +7,7 @@ import sys
 import pytest
 
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.recipes import FOUND_RECIPE, RECIPES, ExperimentError, recipe, recipes_help
+from bilateral_il.evaluation.recipes import FOUND_RECIPE, RECIPES, ExperimentError, Recipe, recipe, recipes_help
 
 
 def test_recipes_combine():
@@ -66,4 +68,4 @@ def test_the_recipes_load_without_torch_or_mujoco_and_name_themselves_in_the_hel
                           check=True).stdout.strip() == "[]"
     text = recipes_help()
     assert all(name in text for name in RECIPES) and "upper-ens4 (4 upper layers, their goals averaged)" in text
-    assert recipe("upper-ens4+lower-ens2") == recipe("lower-ens2+upper-ens4")  # notes do not tell recipes apart
+    assert RECIPES["paper"] == Recipe(note="another") and RECIPES["hold"].run_time_only  # a note is no setting

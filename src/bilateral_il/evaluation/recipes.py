@@ -1,6 +1,7 @@
-"""Recipes: departures from the paper's training recipe (issue 6's ablations), by name, combined with `+`.
+"""Recipes: departures from the paper's recipe (issue 6's ablations) in collection, training or run time, by name,
+combined with `+`.
 
-Kept apart from the experiment so that `bil experiment --help` lists them without importing torch or MuJoCo.
+Kept apart from the experiment, without torch or MuJoCo, so that `bil experiment --help` lists them and stays quick.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 
 class ExperimentError(ValueError):
-    """An experiment folder that cannot be used as asked; the message says why."""
+    """A request (an experiment folder, a recipe) that cannot be run as asked; the message says why."""
 
 
 @dataclass(frozen=True)
@@ -84,9 +85,10 @@ RECIPES = {
     "residual": Recipe(train={"residual": True}, note="each target predicted as the follower's present value plus a "
                         "learned change"),
     # a letter is the same path of the tip at every paper height
-    "upper-task": Recipe(train={"upper_task_space": True}, note="the upper layers on the tool tip's state, not the "
-                         "joints'"),
-    "dart": Recipe(dart_force_n=0.3, note="collected with DART-style 0.3 N pushes on the follower's tool"),
+    "upper-task": Recipe(train={"upper_task_space": True}, note="Proposed I on the 3-joint arm: the upper layer on the "
+                         "tool tip's state, not the joints'"),
+    "dart": Recipe(dart_force_n=0.3, note="collected with DART-style random pushes (0.3 N std, below "
+                                          "2 Hz) on the follower's tool"),
     "more-data": Recipe(data_scale=4, note="4x the demonstrations"),
     "lower-x4": Recipe(lower_data_scale=4, note="a hierarchy's lower layer on 4x the demonstrations"),
     # as an operator repeats a take
@@ -99,7 +101,8 @@ RECIPES = {
     "measure-every-5": Recipe(upper_measure_every=5, note="run time: the upper layer reads the measured state at "
                               "every 5th refresh"),
     # as in the demonstrations: no slide as the pen lands
-    "goal-floor": Recipe(goal_floor_mm=0.5, note="run time: the goal at most 0.5 mm under the touching pen"),
+    "goal-floor": Recipe(goal_floor_mm=0.5, note="run time, Proposed I: the goal at most 0.5 mm under the "
+                         "touching pen"),
     "upper-noise": Recipe(train={"upper_input_noise": 0.2}, note="noise 0.2 on the upper layer's inputs"),
     # after upper-noise in a combination: the angles' noise small, so that the paper's height stays readable
     "upper-angle-noise": Recipe(train={"upper_input_noise": 0.05, "upper_velocity_noise": 0.2,
@@ -109,7 +112,8 @@ RECIPES = {
     "time-warp": Recipe(train={"upper_time_warps": [0.8, 1.25]}, note="the upper layer also on its sequences at "
                         "0.8x and 1.25x the speed"),
     "goal-noise": Recipe(train={"goal_noise": 0.05}, note="the lower layer on goals plus noise 0.05"),
-    "lower-noise": Recipe(train={"lower_input_noise": 0.2}, note="noise 0.2 on the lower layer's inputs"),
+    "lower-noise": Recipe(train={"lower_input_noise": 0.2}, note="noise 0.2 on the lower layer's state "
+                          "inputs, not its goals"),
     "goal-dip": Recipe(train={"lower_goal_dip_mm": 10.0}, note="the lower layer on goals moved up to 10 mm under "
                        "the paper"),
     # as an upper layer that cannot see the paper sets them
@@ -117,7 +121,7 @@ RECIPES = {
                           "landing's goal up to a period's descent under the paper"),
     "landing-dip3": Recipe(train={"lower_goal_landing_dip_periods": 3}, note="over that period and the two after "
                            "it"),
-    "lower-ar5": Recipe(train={"ar": 5}, note="the lower layer at AR 5"),
+    "lower-ar5": Recipe(train={"ar": 5}, note="a hierarchy's lower layer and every flat model at AR 5"),
     "upper-ar1": Recipe(train={"upper_ar": 1}, note="the upper layer at AR 1"),
     "dagger": Recipe(train={"upper_ar": 1}, dagger_rounds=3, note="3 DAgger rounds on the upper layer at AR 1"),
     "angle-weight": Recipe(train={"angle_weight": 10.0}, note="the joint angles' targets 10x in the loss"),
