@@ -374,3 +374,18 @@ def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp
         assert (info["goal_floor_mm"], info["horizontal_lag_ms"]) == (0.5, 40.0 if "lag" in row else 0.0)
         assert f"upper epoch last, {row}: trials passed of 1 per lower epoch" in r.stdout
     assert f"trained heights {passed} of 1, held out" in r.stdout.split("horizontal-lag:")[1]
+
+
+def test_a_lower_layer_on_more_demonstrations_is_big_and_its_upper_layers_are_not():
+    from bilateral_il.evaluation.experiment import _big, _TrainJob
+
+    prop1 = EXPERIMENTS["write-abc"].methods("core")[0]
+
+    def job(recipe_name):
+        settings = recipe_settings(prop1, EXPERIMENTS["write-abc"], PRESETS["paper"], recipe(recipe_name))
+        return _TrainJob(f"prop1-f2fl+{recipe_name}", recipe_name, prop1, Path("run"), settings, Path("data"),
+                         Path("data-x4"), None, Path("run"))
+
+    x4 = job("lower-x4+lower-ens2+upper-ens4")
+    assert [p for p in x4.parts(0) if _big(x4, p, 0)] == ["lower", "lower-seed1"]  # two: never at once
+    assert not any(_big(j, p, 0) for j in (job("lower-ens2"), job("upper-noise")) for p in j.parts(0))

@@ -521,9 +521,13 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     with bar, ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_worker_init) as pool:
         while waiting or running:
+            big = any(_big(j, p, seed) for j, p in running.values())
             for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
+                if len(running) >= workers or (big and _big(job, part, seed)):
+                    continue  # a task waits for a free process, a big one also until no other big one runs
                 waiting.remove((job, part))
                 running[pool.submit(_train, job, preset, seed, gains, part=part)] = job, part
+                big = big or _big(job, part, seed)
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
                 job, part = running.pop(future)
@@ -545,6 +549,12 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                     for f, (j, p) in running.items() if f.running()]
             bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
     return trained, evaluated
+
+
+def _big(job: _TrainJob, part: str | None, seed: int) -> bool:
+    """A lower layer on more demonstrations than its upper layer (lower-x4): two of them at once at the paper
+    preset's sizes (10 GB each, write-abc's 120 episodes of 3 ABC's) do not fit 24 GB."""
+    return part in layer_names(job.settings, seed, "lower") and recipe(job.recipe_name).lower_data_scale > 1
 
 
 def preset_of(experiment: Experiment, preset_name: str | Preset) -> tuple[Preset, str]:
@@ -688,6 +698,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     evaluated = None
     if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
         stage(f"train and eval on {workers} processes")
+        for folder in [f for f in datasets if f != "data"]:  # each process loads its own; "data": the PE figure's
+            del datasets[folder]  # (write-abc paper's three held 6 GB here)
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
                              trajectories=trajectories)
         trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation)
