@@ -376,7 +376,7 @@ def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp
     assert f"trained heights {passed} of 1, held out" in r.stdout.split("horizontal-lag:")[1]
 
 
-def test_a_lower_layer_on_more_demonstrations_is_big_and_its_upper_layers_are_not():
+def test_a_lower_layer_on_more_demonstrations_and_a_paper_sized_flat_model_are_big():
     from bilateral_il.evaluation.experiment import _big, _TrainJob
 
     prop1 = EXPERIMENTS["write-abc"].methods("core")[0]
@@ -386,6 +386,11 @@ def test_a_lower_layer_on_more_demonstrations_is_big_and_its_upper_layers_are_no
         return _TrainJob(f"prop1-f2fl+{recipe_name}", recipe_name, prop1, Path("run"), settings, Path("data"),
                          Path("data-x4"), None, Path("run"))
 
+    paper = PRESETS["paper"]
     x4 = job("lower-x4+lower-ens2+upper-ens4")
-    assert [p for p in x4.parts(0) if _big(x4, p, 0)] == ["lower", "lower-seed1"]  # two: never at once
-    assert not any(_big(j, p, 0) for j in (job("lower-ens2"), job("upper-noise")) for p in j.parts(0))
+    assert [p for p in x4.parts(0) if _big(x4, p, 0, paper)] == ["lower", "lower-seed1"]  # two: never at once
+    assert not any(_big(j, p, 0, paper) for j in (job("lower-ens2"), job("upper-noise")) for p in j.parts(0))
+    mtrnn = next(m for m in EXPERIMENTS["write-abc"].methods("all") if m.key == "mtrnn-f2l")
+    flat = _TrainJob("mtrnn-f2l", "paper", mtrnn, Path("run"), {}, Path("data"), Path("data"), None, Path("run"))
+    assert _big(flat, None, 0, paper) and not _big(flat, None, 0, PRESETS["standard"])  # the paper's sizes, not half
+    assert not _big(flat, "eval", 0, paper)

@@ -512,8 +512,10 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, behind the
     training queued by then. Returns each job's settings and its evaluation, by key."""
     after = _after(plans)
-    # the longest jobs first, a hierarchy's lower layer before its upper ones, so that the last to finish is short
-    waiting = [(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)]
+    # the big tasks first (they run one at a time, so their chain is the longest), then the jobs with the most
+    # layers, a hierarchy's lower layer before its upper ones, so that the last to finish is short
+    waiting = sorted([(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)],
+                     key=lambda w: not _big(*w, seed, preset))
     parts_left = Counter(job.key for job, _ in waiting)
     running, trained, evaluated = {}, {}, {}
     bar = tqdm(total=len(waiting) + len(plans), desc=f"train and eval on {workers} processes", unit="task",
@@ -521,13 +523,13 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     with bar, ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_worker_init) as pool:
         while waiting or running:
-            big = any(_big(j, p, seed) for j, p in running.values())
+            big = any(_big(j, p, seed, preset) for j, p in running.values())
             for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
-                if len(running) >= workers or (big and _big(job, part, seed)):
+                if len(running) >= workers or (big and _big(job, part, seed, preset)):
                     continue  # a task waits for a free process, a big one also until no other big one runs
                 waiting.remove((job, part))
                 running[pool.submit(_train, job, preset, seed, gains, part=part)] = job, part
-                big = big or _big(job, part, seed)
+                big = big or _big(job, part, seed, preset)
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
                 job, part = running.pop(future)
@@ -551,9 +553,14 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     return trained, evaluated
 
 
-def _big(job: _TrainJob, part: str | None, seed: int) -> bool:
-    """A lower layer on more demonstrations than its upper layer (lower-x4): two of them at once at the paper
-    preset's sizes (10 GB each, write-abc's 120 episodes of 3 ABC's) do not fit 24 GB."""
+def _big(job: _TrainJob, part: str | None, seed: int, preset: Preset) -> bool:
+    """A task that may take 10 GB, so that two of them at once do not fit 24 GB (measured at write-abc's paper
+    preset): a hierarchy's lower layer on more demonstrations than its upper layer (lower-x4: 120 episodes of 3
+    ABC's, 10 GB), and a flat model at the paper's sizes (FS-RNN 10 GB, MTRNN 11.6 GB with whole-sequence BPTT)."""
+    if part == "eval":  # an evaluation holds one episode at a time
+        return False
+    if job.method.model not in HIERARCHIES:
+        return preset.size_scale >= 1.0
     return part in layer_names(job.settings, seed, "lower") and recipe(job.recipe_name).lower_data_scale > 1
 
 
