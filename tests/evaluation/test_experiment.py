@@ -10,6 +10,7 @@ from bilateral_il.cli import main
 from bilateral_il.evaluation.experiment import (EXPERIMENTS, PRESETS, Preset, _hierarchy_claims, _machine, preset_of,
                                                recipe_settings, run_experiment, selected_checkpoints)
 from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
+from bilateral_il.training.runs import RunError
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
               selection=1, size_scale=0.05, methods="core", tune_trials=2)
@@ -243,6 +244,15 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
         run_experiment("write-b", TINY, tmp_path / "two", workers=workers, **kwargs)
         assert json.loads((run / "config.json").read_text())["layers"] == {"upper": uppers, "lower": lowers}, workers
         assert {p: p.stat().st_mtime_ns for p in run.rglob("last.pt")} == mtimes
+    # an invocation that ends within the stage (here a task's error; a kill alike) keeps the stage's time so far
+    (tmp_path / "two" / "timings.json").unlink()
+    upper = tmp_path / "two" / "runs" / "prop1-f2fl+upper-noise" / "upper"
+    (upper / "metrics.json").unlink()
+    config = json.loads((upper / "config.json").read_text())
+    (upper / "config.json").write_text(json.dumps(config | {"data": "elsewhere"}))
+    with pytest.raises(RunError, match="another model or data"):
+        run_experiment("write-b", TINY, tmp_path / "two", workers=2, **kwargs)
+    assert json.loads((tmp_path / "two" / "timings.json").read_text())["train and eval on 2 processes"] > 0
 
 
 def test_a_worker_stops_when_the_experiment_process_is_killed(tmp_path):

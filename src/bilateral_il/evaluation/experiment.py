@@ -507,10 +507,10 @@ def _after(plans: list[_TrainJob]) -> dict:
 
 
 def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains, progress: bool,
-                        evaluation) -> tuple[dict, dict]:
+                        evaluation, on_task=None) -> tuple[dict, dict]:
     """Train the jobs on `workers` processes, a hierarchy's layers each on its own (`_TrainJob.parts`), each job
     once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, behind the
-    training queued by then. Returns each job's settings and its evaluation, by key."""
+    training queued by then. Returns each job's settings and its evaluation, by key; `on_task()` after each task."""
     after = _after(plans)
     # the big tasks first (they run one at a time, so their chain is the longest), then the jobs with the most
     # layers, a hierarchy's lower layer before its upper ones, so that the last to finish is short
@@ -537,6 +537,8 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                     for queued in running:
                         queued.cancel()
                 bar.update()
+                if on_task is not None:
+                    on_task()
                 if part == "eval":
                     evaluated[job.key] = future.result()
                     continue
@@ -650,13 +652,18 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     bar = tqdm(stages, desc=name, unit="stage", disable=not progress, position=0)
     steps = iter(bar)
 
-    def stage(label: str | None = None) -> None:
+    def record() -> None:
+        """Keep the current stage's time so far: an invocation killed within a long stage keeps what it ran."""
         now = time.perf_counter()
         if current["label"] is not None:
             timings[current["label"]] = timings.get(current["label"], 0.0) + now - current["t0"]
+            current["t0"] = now
             write_json(timings_path, timings)
+
+    def stage(label: str | None = None) -> None:
+        record()
         step = next(steps)
-        current.update(label=label or step, t0=now)
+        current.update(label=label or step, t0=time.perf_counter())
         bar.set_postfix_str(current["label"])
 
     stage()  # collect
@@ -709,7 +716,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             del datasets[folder]  # (write-abc paper's three held 6 GB here)
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
                              trajectories=trajectories)
-        trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation)
+        trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation,
+                                                          on_task=record)
         for _ in plans[1:] + plans:  # the other training and evaluation stages ran in this one: no times of their own
             next(steps)
     else:  # in the order --jobs 2 trains them: a run that reuses another's lower layer after that run
