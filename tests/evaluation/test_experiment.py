@@ -400,6 +400,7 @@ def test_a_lower_layer_on_more_demonstrations_and_a_paper_sized_flat_model_are_b
     x4 = job("lower-x4+lower-ens2+upper-ens4")
     assert [p for p in x4.parts(0) if _big(x4, p, 0, paper)] == ["lower", "lower-seed1"]  # two: never at once
     assert not any(_big(j, p, 0, paper) for j in (job("lower-ens2"), job("upper-noise")) for p in j.parts(0))
+    assert _big(x4, None, 0, paper)  # the whole job as one task (--tune, upper-select, dagger)
     mtrnn = next(m for m in EXPERIMENTS["write-abc"].methods("all") if m.key == "mtrnn-f2l")
     flat = _TrainJob("mtrnn-f2l", "paper", mtrnn, Path("run"), {}, Path("data"), Path("data"), None, Path("run"))
     assert _big(flat, None, 0, paper) and not _big(flat, None, 0, PRESETS["standard"])  # the paper's sizes, not half

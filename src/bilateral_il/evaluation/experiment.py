@@ -509,8 +509,8 @@ def _after(plans: list[_TrainJob]) -> dict:
 def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains, progress: bool,
                         evaluation, on_task=None) -> tuple[dict, dict]:
     """Train the jobs on `workers` processes, a hierarchy's layers each on its own (`_TrainJob.parts`), each job
-    once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, behind the
-    training queued by then. Returns each job's settings and its evaluation, by key; `on_task()` after each task."""
+    once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, in the process
+    its last part freed. Returns each job's settings and its evaluation, by key; `on_task()` after each task."""
     after = _after(plans)
     # the big tasks first (they run one at a time, so their chain is the longest), then the jobs with the most
     # layers, a hierarchy's lower layer before its upper ones, so that the last to finish is short
@@ -563,7 +563,8 @@ def _big(job: _TrainJob, part: str | None, seed: int, preset: Preset) -> bool:
         return False
     if job.method.model not in HIERARCHIES:
         return preset.size_scale >= 1.0
-    return part in layer_names(job.settings, seed, "lower") and recipe(job.recipe_name).lower_data_scale > 1
+    more = recipe(job.recipe_name).lower_data_scale > 1 and not job.reused
+    return more and (part is None or part in layer_names(job.settings, seed, "lower"))  # None: the whole job at once
 
 
 def preset_of(experiment: Experiment, preset_name: str | Preset) -> tuple[Preset, str]:
@@ -652,18 +653,19 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     bar = tqdm(stages, desc=name, unit="stage", disable=not progress, position=0)
     steps = iter(bar)
 
-    def record() -> None:
+    def record() -> float:
         """Keep the current stage's time so far: an invocation killed within a long stage keeps what it ran."""
         now = time.perf_counter()
         if current["label"] is not None:
             timings[current["label"]] = timings.get(current["label"], 0.0) + now - current["t0"]
             current["t0"] = now
             write_json(timings_path, timings)
+        return now
 
     def stage(label: str | None = None) -> None:
-        record()
+        now = record()
         step = next(steps)
-        current.update(label=label or step, t0=time.perf_counter())
+        current.update(label=label or step, t0=now)
         bar.set_postfix_str(current["label"])
 
     stage()  # collect
