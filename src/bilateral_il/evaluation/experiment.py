@@ -411,7 +411,8 @@ def _worker_init() -> None:
 def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
            datasets: dict | None = None, part: str | None = None) -> dict:
     """Train (or resume) one job's run, or the one layer `part` of it (one of `job.parts`); returns its settings
-    (with --tune, the tuned sizes in them). `datasets`: demonstrations already loaded, by folder name."""
+    (with --tune, the tuned sizes in them). `datasets`: demonstrations loaded so far, by folder name (those
+    this job loads are added)."""
     m, run, chosen, settings = job.method, job.run, recipe(job.recipe_name), dict(job.settings)
     if job.reused:
         return settings
@@ -669,27 +670,28 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         bar.set_postfix_str(current["label"])
 
     stage()  # collect
-    datasets: dict[str, list] = {}
+    datasets: dict[str, list] = {}  # loaded when a task in this process first needs them (_train), by folder name
+    collected: set[str] = set()
 
-    def demonstrations(r: Recipe) -> tuple[Path, list | None]:
+    def demonstrations(r: Recipe) -> Path:
+        """The recipe's demonstrations folder, collected if it is not complete."""
         folder = "data" if (r.dart_force_n, r.data_scale, r.hand, r.passing_demos) == (0.0, 1, {}, False) else \
             f"data-dart{r.dart_force_n:g}-x{r.data_scale}" + ("" if r.rest_s is None else f"-rest{r.rest_s:g}") + \
             ("" if r.first_descent_mm_s is None else f"-first{r.first_descent_mm_s:g}") + \
             ("-passing" if r.passing_demos else "")
-        if lower_from is not None:
-            return out / folder, None
-        if folder not in datasets:
-            data, per_condition = out / folder, preset.episodes_per_condition * r.data_scale
+        data = out / folder
+        if lower_from is None and folder not in collected:
+            per_condition = preset.episodes_per_condition * r.data_scale
             tasks = experiment.tasks(preset, trained)
             info = data / "meta" / "info.json"
             if not (info.exists() and json.loads(info.read_text())["total_episodes"] == len(tasks) * per_condition):
                 collect(tasks, per_condition, seed, gains, data, force=True, progress=progress,
                         dart_force_n=r.dart_force_n, hand=r.hand,
                         accept=demonstration_failure if r.passing_demos else None, workers=workers)
-            datasets[folder] = load_dataset(data)
-        return out / folder, datasets[folder]
+            collected.add(folder)
+        return data
 
-    def lower_demonstrations(r: Recipe) -> tuple[Path, list | None]:
+    def lower_demonstrations(r: Recipe) -> Path:
         return demonstrations(replace(r, data_scale=r.data_scale * r.lower_data_scale, lower_data_scale=1))
 
     for recipe_name, _, _ in jobs:  # every dataset now, so that the collect stage's time is the collecting
@@ -708,14 +710,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         settings = recipe_settings(m, experiment, preset, chosen)
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
-        plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen)[0],
-                               lower_demonstrations(chosen)[0], out / "tune" / key_ if tune else None,
+        plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen),
+                               lower_demonstrations(chosen), out / "tune" / key_ if tune else None,
                                out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None))
     evaluated = None
     if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
         stage(f"train and eval on {workers} processes")
-        for folder in [f for f in datasets if f != "data"]:  # each process loads its own; "data": the PE figure's
-            del datasets[folder]  # (write-abc paper's three held 6 GB here)
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
                              trajectories=trajectories)
         trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation,
@@ -747,6 +747,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "preset_settings": asdict(preset), "methods": results,
                "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
+    if "data" in collected and "data" not in datasets:  # the PE figure's: the paper recipe's demonstrations
+        datasets["data"] = load_dataset(out / "data")
     figures(out, summary, datasets.get("data"))
     timings["report"] = time.perf_counter() - current["t0"]  # redone in full by each invocation: its last time
     write_json(timings_path, timings)
