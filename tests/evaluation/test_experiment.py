@@ -352,6 +352,23 @@ def test_the_training_time_claim_names_one_hierarchy_once_and_a_range_of_several
     assert "the hierarchies 40-185 s, 0.1-0.46x its time" in line and "after 3 of 30 epochs" in line
 
 
+def test_the_success_claim_reads_the_paper_recipe_and_the_recipes_beyond_it_apart():
+    method = lambda rate: {"success_rate": {"70": rate, "60": rate}, "train_seconds": 100.0, "val_loss": 1.0,  # noqa: E731
+                           "hold_baseline_val_loss": 1.0, "epochs": {"model": {"trained": 30, "planned": 30,
+                                                                              "budget_stopped": False}}}
+    summary = {"conditions": {"trained": ["70"], "held_out": ["60"]},
+               "methods": {"prop1-f2fl": method(0.0), "cwrnn-f2fl": method(0.0), "mtrnn-f2l": method(0.0),
+                           "prop1-f2fl+lower-x4": method(0.5), "lstm-f2fl+lower-x4": method(1.0)}}
+    paper, beyond = [x for x in _hierarchy_claims(summary) if "best hierarchy" in x]
+    assert "best hierarchy prop1-f2fl 0 %" in paper and "nothing to compare" in paper
+    assert "best hierarchy prop1-f2fl+lower-x4 50 %" in beyond and "at least as often" in beyond  # not the LSTM's
+    summary["methods"]["cwrnn-f2fl"] = method(0.75)
+    beyond = [x for x in _hierarchy_claims(summary) if "best hierarchy" in x][1]
+    assert "cwrnn-f2fl 75 %" in beyond and "succeed less often" in beyond
+    del summary["methods"]["prop1-f2fl+lower-x4"]
+    assert len([x for x in _hierarchy_claims(summary) if "best hierarchy" in x]) == 1  # no line for no recipe
+
+
 def test_the_machine_names_its_cpu_torch_and_the_kernels_torch_picked():
     import torch  # the same seed gives the same weights only on the same kind of CPU (DEVELOPERS.md)
 

@@ -533,10 +533,7 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                 big = big or _big(job, part, seed, preset)
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
-                job, part = running.pop(future)
-                if future.exception() is not None:  # what has not started is not started; the error propagates
-                    for queued in running:
-                        queued.cancel()
+                job, part = running.pop(future)  # a task's error propagates from result(), after the running ones
                 bar.update()
                 if on_task is not None:
                     on_task()
@@ -885,14 +882,20 @@ def _hierarchy_claims(s: dict) -> list[str]:
         return []
     cols = s["conditions"]["trained"] + s["conditions"]["held_out"]
     mean = lambda r: sum(r["success_rate"][c] for c in cols) / len(cols)  # noqa: E731
-    best_h = max(hierarchies, key=lambda k: mean(hierarchies[k]))
     best_b = max(baselines, key=lambda k: mean(baselines[k]))
+
+    def success(line: str, rows: dict) -> str:
+        best_h = max(rows, key=lambda k: mean(rows[k]))
+        h, b = mean(rows[best_h]), mean(baselines[best_b])
+        return (f"- {line}: best hierarchy {best_h} {_pct(h)}, best of MTRNN and CW-RNN {best_b} {_pct(b)}: "
+                + ("none succeeds, so there is nothing to compare." if h == b == 0
+                   else "the hierarchies succeed at least as often." if h >= b else "the hierarchies succeed less often."))
+
     lines = ["", "## The hierarchies against MTRNN and CW-RNN (the paper's experiment 2)", "",
-             f"- Success over all conditions: best hierarchy {best_h} {_pct(mean(hierarchies[best_h]))}, best of "
-             f"MTRNN and CW-RNN {best_b} {_pct(mean(baselines[best_b]))}: "
-             + ("none succeeds, so there is nothing to compare." if mean(hierarchies[best_h]) == mean(baselines[best_b]) == 0
-                else "the hierarchies succeed at least as often." if mean(hierarchies[best_h]) >= mean(baselines[best_b])
-                else "the hierarchies succeed less often.")]
+             success("Success over all conditions, the paper's recipe", hierarchies)]
+    beyond = {k: r for k, r in s["methods"].items() if "+" in k and k.split("-")[0] in HIERARCHIES}
+    if beyond:  # the baselines ran under the paper's recipe only
+        lines.append(success("With the recipes beyond the paper's (the baselines under the paper's)", beyond))
     seconds = sorted(r["train_seconds"] for r in hierarchies.values())
     span = lambda lo, hi, fmt: f"{lo:{fmt}}" if f"{lo:{fmt}}" == f"{hi:{fmt}}" else f"{lo:{fmt}}-{hi:{fmt}}"  # noqa: E731
     for b, br in baselines.items():
