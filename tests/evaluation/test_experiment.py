@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.experiment import (EXPERIMENTS, PRESETS, Preset, _hierarchy_claims, _machine, preset_of,
-                                               recipe_settings, run_experiment, selected_checkpoints)
+from bilateral_il.evaluation.experiment import (EXPERIMENTS, PRESETS, Preset, _hierarchy_claims, _label, _machine,
+                                               preset_of, recipe_settings, run_experiment, selected_checkpoints)
 from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
 from bilateral_il.training.runs import RunError
 
@@ -67,6 +67,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report
+    assert "| prop1-f2fl+R+goal-floor |" in report and f"`{FOUND_RECIPE}`" in report  # the legend spells R out
     assert "## Autoregressive number" in report and "AR 20 " in report
     assert "## The hierarchies against MTRNN and CW-RNN" in report and "Training time against cwrnn-f2fl" in report
     assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
@@ -367,6 +368,15 @@ def test_the_success_claim_reads_the_paper_recipe_and_the_recipes_beyond_it_apar
     assert "cwrnn-f2fl 75 %" in beyond and "succeed less often" in beyond
     del summary["methods"]["prop1-f2fl+lower-x4"]
     assert len([x for x in _hierarchy_claims(summary) if "best hierarchy" in x]) == 1  # no line for no recipe
+
+
+def test_the_report_writes_the_found_recipe_as_r_and_nothing_else():
+    assert _label(f"prop1-f2fl+{FOUND_RECIPE}") == "prop1-f2fl+R"
+    assert _label(f"prop1-fl2fl+{FOUND_RECIPE}+goal-floor") == "prop1-fl2fl+R+goal-floor"
+    assert _label(f"prop1-f2fl+{FOUND_RECIPE}x") == f"prop1-f2fl+{FOUND_RECIPE}x"  # another recipe's name
+    assert _label(f"prop1-f2fl+lower-x4+{FOUND_RECIPE.split('+', 1)[1]}") == \
+        f"prop1-f2fl+lower-x4+{FOUND_RECIPE.split('+', 1)[1]}"  # a recipe that only ends like it
+    assert _label("lstm-f2fl-ar20") == "lstm-f2fl-ar20"
 
 
 def test_the_machine_names_its_cpu_torch_and_the_kernels_torch_picked():

@@ -16,6 +16,7 @@ import json
 import multiprocessing
 import os
 import platform
+import re
 import shutil
 import threading
 import time
@@ -847,6 +848,11 @@ def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.0f} %"
 
 
+def _label(key: str) -> str:
+    """A method's key as report.md writes it: the found recipe, 17 parts long, as R (results.json spells it out)."""
+    return re.sub(re.escape("+" + FOUND_RECIPE) + r"(?=\+|$)", "+R", key)
+
+
 def _ar_study(s: dict) -> list[str]:
     """The autoregressive-number study in words: does AR 20 succeed where AR 1 fails, and if not, why."""
     runs = {int(k.rsplit("-ar", 1)[1]): r for k, r in s["methods"].items() if k.startswith("lstm-f2fl-ar") and "+" not in k}
@@ -887,7 +893,7 @@ def _hierarchy_claims(s: dict) -> list[str]:
     def success(line: str, rows: dict) -> str:
         best_h = max(rows, key=lambda k: mean(rows[k]))
         h, b = mean(rows[best_h]), mean(baselines[best_b])
-        return (f"- {line}: best hierarchy {best_h} {_pct(h)}, best of MTRNN and CW-RNN {best_b} {_pct(b)}: "
+        return (f"- {line}: best hierarchy {_label(best_h)} {_pct(h)}, best of MTRNN and CW-RNN {best_b} {_pct(b)}: "
                 + ("none succeeds, so there is nothing to compare." if h == b == 0
                    else "the hierarchies succeed at least as often." if h >= b else "the hierarchies succeed less often."))
 
@@ -925,21 +931,25 @@ def report_markdown(s: dict) -> str:
              "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " | checkpoints |",
              "|---|" + "---|" * (len(cols) + 1)]
     for key, r in s["methods"].items():
-        lines.append(f"| {key} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
+        lines.append(f"| {_label(key)} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
                      f" | {', '.join(map(str, r['checkpoints']))} |")
+    if any(_label(key) != key for key in s["methods"]):
+        lines += ["", f"R: the recipe found in closed loop (docs/closed-loop.md), `{FOUND_RECIPE}`; "
+                  "results.json's keys spell it out."]
     if any(r.get("letter_success_rate") for r in s["methods"].values()):
         lines += ["", "Share of letters the judge passed (each judged on its own), per condition:", "",
                   "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for key, r in s["methods"].items():
-            lines.append(f"| {key} | " + " | ".join(_pct(r.get("letter_success_rate", {}).get(c)) for c in cols) + " |")
+            lines.append(f"| {_label(key)} | "
+                         + " | ".join(_pct(r.get("letter_success_rate", {}).get(c)) for c in cols) + " |")
     lines += ["", "## Training time", "",
               "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
               "|---|---|---|---|---|"]
     for key, r in s["methods"].items():
         epochs = ", ".join(f"{n} {e['trained']}/{e['planned']}" + (" (time budget)" if e["budget_stopped"] else "")
                            for n, e in r["epochs"].items())
-        lines.append(f"| {key} | {r['train_seconds']:.0f} | {epochs} | {r['val_loss']:.3g} | "
+        lines.append(f"| {_label(key)} | {r['train_seconds']:.0f} | {epochs} | {r['val_loss']:.3g} | "
                      f"{r['hold_baseline_val_loss']:.3g} |")
     lines += _ar_study(s) + _hierarchy_claims(s)
     paper = s.get("paper") or {}
