@@ -310,6 +310,18 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
                    selection=5, size_scale=1.0, methods="core")
     assert _tested_checkpoints(run, paper, True) == ("upper", [20, 30, 40, 50, 60])  # member 0 alone: 60 ... 100
 
+    # write-abc's paper preset: four upper members that their 200 s ended at epochs 13, 12, 9 and 11 (a
+    # checkpoint every 10 and at the last): none reached 10 with the third, so all run at member 0's first
+    run = tmp_path / "abc"
+    members = {"upper": 13, "upper-seed1": 12, "upper-seed2": 9, "upper-seed3": 11, "lower": 2}
+    for member, last in members.items():
+        (run / member).mkdir(parents=True)
+        history = [{"epoch": e, "val_loss": 1.0 / e if e % 10 == 0 or e == last else ""} for e in range(1, last + 1)]
+        torch.save({"history": history}, run / member / "last.pt")
+    (run / "config.json").write_text(json.dumps({"kind": "hierarchy", "layers": {"upper": list(members)[:4],
+                                                                                 "lower": "lower"}}))
+    assert _tested_checkpoints(run, paper, True) == ("upper", [10])
+
 
 def test_write_b_quick_evaluates_10_trials_a_height_and_the_longer_experiments_3():
     trials = {name: preset_of(EXPERIMENTS[name], "quick")[0].trials for name in EXPERIMENTS}

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from bilateral_il.cli import main
-from bilateral_il.runtime.policy import Policy, PolicyError
+from bilateral_il.runtime.policy import Policy, PolicyError, member_checkpoint
 
 
 class Probe(torch.nn.Module):
@@ -142,6 +142,23 @@ def test_an_upper_ensemble_averages_its_members_goals(small_write_dataset, tmp_p
             assert not np.allclose(alone[0]._goal, alone[1]._goal)  # two seeds, two upper layers
             assert np.allclose(ensemble._goal, (alone[0]._goal + alone[1]._goal) / 2)
     assert all(np.isfinite(c).all() for c in commands)
+
+
+def test_an_ensemble_member_without_the_checkpoint_runs_at_its_nearest(small_write_dataset, tmp_path):
+    run = tmp_path / "ens"
+    assert main(["train", "--data", str(small_write_dataset), "--model", "prop1", "--epochs", "1", "--hidden", "4",
+                 "--upper-hidden", "4", "--upper-epochs", "3", "--checkpoint-every", "1", "--upper-ensemble", "2",
+                 "--seed", "5", "--out", str(run), "--quiet"]) == 0
+    (run / "upper-seed6" / "checkpoints" / "epoch-000003.pt").unlink()  # as if its time budget ended it at 2
+    assert [member_checkpoint(run / "upper-seed6", c) for c in (None, 1, 3, 7)] == [None, 1, 2, 2]
+    assert member_checkpoint(run / "upper", 3) == 3
+    ensemble = Policy(run, upper_checkpoint=3)
+    own = [torch.load(run / m / "checkpoints" / f"epoch-00000{e}.pt", weights_only=False)["model"]
+           for m, e in (("upper", 3), ("upper-seed6", 2))]
+    for layer, state in zip(ensemble.uppers, own):
+        assert all(torch.equal(v, state[k]) for k, v in layer.model.state_dict().items())
+    with pytest.raises(PolicyError, match="epoch-000009.pt: no such checkpoint"):  # the first member's is exact
+        Policy(run, upper_checkpoint=9)
 
 
 def test_a_lower_ensemble_averages_its_members_commands(small_write_dataset, tmp_path):

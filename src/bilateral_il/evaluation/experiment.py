@@ -272,7 +272,10 @@ def _tested_checkpoints(run: Path, preset: Preset, on_upper: bool) -> tuple[str,
     if name != "model":  # an ensemble's members run at one epoch: one that each of them reached
         histories = [_history(d) for d in _members(run, name)]
         last = min(h[-1]["epoch"] for h in histories)
-        history = [h for h in histories[0] if h["epoch"] <= last]
+        checkpoints = [h for h in histories[0] if h["val_loss"] != ""]
+        # Time budgets can end a member before the first one's first checkpoint: then that one (each other member
+        # at its checkpoint nearest to it, Policy).
+        history = [h for h in checkpoints if h["epoch"] <= last] or checkpoints[:1]
     else:
         history = _history(layers[name])
     return name, selected_checkpoints(history, preset.checkpoint_every, preset.selection)

@@ -38,6 +38,15 @@ def _checkpoint_path(layer_dir: Path, checkpoint: int | None) -> Path:
     return path
 
 
+def member_checkpoint(layer_dir: Path, checkpoint: int | None) -> int | None:
+    """The epoch an ensemble member other than the first runs at for the ensemble's `checkpoint`: that one, or,
+    where the member has none (its time budget ended it at another epoch), its checkpoint nearest to it."""
+    if checkpoint is None or (Path(layer_dir) / "checkpoints" / f"epoch-{checkpoint:06d}.pt").exists():
+        return checkpoint
+    have = [int(p.stem.split("-")[1]) for p in (Path(layer_dir) / "checkpoints").glob("epoch-*.pt")]
+    return min(have, key=lambda e: (abs(e - checkpoint), e)) if have else checkpoint
+
+
 def load_layer(layer_dir: Path, checkpoint: int | None = None) -> tuple[BilateralModel, MinMaxNormaliser, dict]:
     layer_dir = Path(layer_dir)
     if not (layer_dir / "config.json").exists() or not (layer_dir / "normaliser.json").exists():
@@ -79,7 +88,8 @@ class _Layer:
 class Policy:
     """A flat model or a hierarchy from a run folder (see training/runs.py). `checkpoint` picks the epoch of the
     flat model or of the lower layer (the layers train for different numbers of epochs, as in the paper);
-    `upper_checkpoint` the upper layer's. None: the last. `upper_measure_every` N (deviation, option): the upper
+    `upper_checkpoint` the upper layer's. None: the last. An ensemble runs at its first member's checkpoint, each
+    other member at its own nearest to it (`member_checkpoint`). `upper_measure_every` N (deviation, option): the upper
     layer reads the measured follower state only at every N-th refresh and its own previous prediction at the
     others, the feeding rule it was trained with at autoregressive number N; 1 (the paper): always measured.
     `goal_floor_mm` (deviation, option; Proposed I on a horizontal surface): while the follower's estimated tip force
@@ -105,11 +115,12 @@ class Policy:
         self.uppers: list[_Layer] = []
         more_lowers = []
         if self.hierarchy:
-            (lower, norm, cfg), *more_lowers = [load_layer(run / d, checkpoint)
-                                                for d in layer_dirs(manifest, "lower")]
+            at = lambda i, d, c: c if i == 0 else member_checkpoint(run / d, c)  # noqa: E731
+            (lower, norm, cfg), *more_lowers = [load_layer(run / d, at(i, d, checkpoint))
+                                                for i, d in enumerate(layer_dirs(manifest, "lower"))]
             if drive_lower_with is None:
-                self.uppers = [_Layer(*load_layer(run / d, upper_checkpoint)[:2])
-                               for d in layer_dirs(manifest, "upper")]
+                self.uppers = [_Layer(*load_layer(run / d, at(i, d, upper_checkpoint))[:2])
+                               for i, d in enumerate(layer_dirs(manifest, "upper"))]
             self.upper_period = {"prop1": 20, "prop2": 10}[manifest["model"]]
         else:
             lower, norm, cfg = load_layer(run, checkpoint)
