@@ -2,6 +2,7 @@
 resumes (nothing retrained) and a different request in the same folder is refused."""
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -257,7 +258,6 @@ def test_runs_and_layers_train_on_two_processes_as_on_one_and_an_ensemble_counts
 
 
 def test_a_worker_stops_when_the_experiment_process_is_killed(tmp_path):
-    import os
     import signal
     import subprocess
     import sys
@@ -321,6 +321,34 @@ def test_an_ensemble_runs_at_an_epoch_every_member_reached(tmp_path):
     (run / "config.json").write_text(json.dumps({"kind": "hierarchy", "layers": {"upper": list(members)[:4],
                                                                                  "lower": "lower"}}))
     assert _tested_checkpoints(run, paper, True) == ("upper", [10])
+
+
+_PINS = []
+
+
+def _fragmenting_task(blocks: int = 100_000) -> int:
+    """Allocates 200 MB in 2 kB blocks and frees them under one small block that stays alive."""
+    held = [bytes(2048) for _ in range(blocks)]
+    _PINS.append(bytes(2048))
+    del held
+    return blocks
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident memory from /proc")
+def test_a_worker_task_hands_its_freed_memory_back(tmp_path):
+    from bilateral_il.evaluation.experiment import _released
+
+    rss_mb = lambda: int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20  # noqa: E731
+    before = rss_mb()
+    assert _released(_fragmenting_task) == 100_000
+    released = rss_mb() - before
+    before = rss_mb()
+    _fragmenting_task()  # the same without the trim: glibc keeps the 200 MB under the pin
+    kept = rss_mb() - before
+    _released(lambda: None)
+    assert released < 50 < 150 < kept, (released, kept)
+    with pytest.raises(ZeroDivisionError):  # a task's error still reaches the scheduler
+        _released(lambda: 1 / 0)
 
 
 def test_write_b_quick_evaluates_10_trials_a_height_and_the_longer_experiments_3():

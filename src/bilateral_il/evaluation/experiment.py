@@ -12,6 +12,8 @@ DIR/figures/         ink traces per method per condition, loss curves, the PE-di
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import json
 import multiprocessing
 import os
@@ -412,6 +414,21 @@ def _worker_init() -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _released(task, *args, **kwargs):
+    """task(*args, **kwargs) in a worker, then its freed memory handed back to the system: glibc keeps a big task's
+    freed gigabytes in the process under whatever small allocation outlived them, and the next big task beside it
+    then no longer fits (write-abc paper: a worker evaluating after MTRNN F2L still held 12 GB beside MTRNN FL2FL's
+    12 GB, 23.9 of 24 GB in use)."""
+    try:
+        return task(*args, **kwargs)
+    finally:
+        gc.collect()
+        try:
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc: nothing to trim
+            pass
+
+
 def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
            datasets: dict | None = None, part: str | None = None) -> dict:
     """Train (or resume) one job's run, or the one layer `part` of it (one of `job.parts`); returns its settings
@@ -533,7 +550,7 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                 if len(running) >= workers or (big and _big(job, part, seed, preset)):
                     continue  # a task waits for a free process, a big one also until no other big one runs
                 waiting.remove((job, part))
-                running[pool.submit(_train, job, preset, seed, gains, part=part)] = job, part
+                running[pool.submit(_released, _train, job, preset, seed, gains, part=part)] = job, part
                 big = big or _big(job, part, seed, preset)
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
@@ -550,7 +567,7 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                     if part is not None:
                         _list_members(job, settings, seed)
                     trained[job.key] = settings
-                    running[pool.submit(evaluation, job)] = job, "eval"
+                    running[pool.submit(_released, evaluation, job)] = job, "eval"
             busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") + (f" {p}" if p else "")
                     for f, (j, p) in running.items() if f.running()]
             bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
