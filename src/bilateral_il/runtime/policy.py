@@ -27,13 +27,17 @@ class PolicyError(ValueError):
     """A run folder or checkpoint that cannot make a policy; the message names it."""
 
 
+def _checkpoint_epochs(layer_dir: Path) -> list[int]:
+    return sorted(int(p.stem.split("-")[1]) for p in (Path(layer_dir) / "checkpoints").glob("epoch-*.pt"))
+
+
 def _checkpoint_path(layer_dir: Path, checkpoint: int | None) -> Path:
     if checkpoint is None:
         path = layer_dir / "last.pt"
     else:
         path = layer_dir / "checkpoints" / f"epoch-{checkpoint:06d}.pt"
     if not path.exists():
-        have = sorted(int(p.stem.split("-")[1]) for p in (layer_dir / "checkpoints").glob("epoch-*.pt"))
+        have = _checkpoint_epochs(layer_dir)
         raise PolicyError(f"{path}: no such checkpoint" + (f" (have epochs {', '.join(map(str, have))})" if have else ""))
     return path
 
@@ -41,10 +45,10 @@ def _checkpoint_path(layer_dir: Path, checkpoint: int | None) -> Path:
 def member_checkpoint(layer_dir: Path, checkpoint: int | None) -> int | None:
     """The epoch an ensemble member other than the first runs at for the ensemble's `checkpoint`: that one, or,
     where the member has none (its time budget ended it at another epoch), its checkpoint nearest to it."""
-    if checkpoint is None or (Path(layer_dir) / "checkpoints" / f"epoch-{checkpoint:06d}.pt").exists():
+    have = _checkpoint_epochs(layer_dir)
+    if checkpoint is None or checkpoint in have or not have:
         return checkpoint
-    have = [int(p.stem.split("-")[1]) for p in (Path(layer_dir) / "checkpoints").glob("epoch-*.pt")]
-    return min(have, key=lambda e: (abs(e - checkpoint), e)) if have else checkpoint
+    return min(have, key=lambda e: (abs(e - checkpoint), e))
 
 
 def load_layer(layer_dir: Path, checkpoint: int | None = None) -> tuple[BilateralModel, MinMaxNormaliser, dict]:
