@@ -951,7 +951,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "3 ABC's; e.g. 6: two ABC's)")
     ex.add_argument("--train-budget-s", type=float, default=None, metavar="S",
                     help="training seconds per layer (each upper layer of an ensemble has its own); a method still "
-                         "short of its epochs stops at the first epoch past it and is reported so (default the "
+                         "short of its epochs stops after the batch that spends it, keeping that part of an epoch as "
+                         "its last checkpoint, and is reported so (default the "
                          "preset's: quick 300, standard 300, paper 200; 0: none)")
     ex.add_argument("--recipes", default=None, metavar="R,R,...",
                     help=("run each method under each of these recipes (the ablation; default: every method under "

@@ -472,3 +472,19 @@ def test_a_lower_layer_on_more_demonstrations_and_a_paper_sized_flat_model_are_b
     flat = _TrainJob("mtrnn-f2l", "paper", mtrnn, Path("run"), {}, Path("data"), Path("data"), None, Path("run"))
     assert _big(flat, None, 0, paper) and not _big(flat, None, 0, PRESETS["standard"])  # the paper's sizes, not half
     assert not _big(flat, "eval", 0, paper)
+
+
+def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):
+    from bilateral_il.evaluation.experiment import _epochs
+
+    def run(name: str, **metrics) -> Path:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps({"epochs": 300} | metrics))
+        return tmp_path / name
+
+    cut = run("fsrnn", epochs_trained=1, last_epoch_share=0.25, budget_stopped=True)
+    assert _epochs(cut) == {"model": {"trained": 0.25, "planned": 300, "budget_stopped": True}}
+    later = run("mtrnn", epochs_trained=3, last_epoch_share=0.5, budget_stopped=True)
+    assert _epochs(later)["model"]["trained"] == 2.5
+    older = run("lstm", epochs_trained=4, budget_stopped=True)  # written before the share was kept: whole epochs
+    assert _epochs(older)["model"]["trained"] == 4 and isinstance(_epochs(older)["model"]["trained"], int)

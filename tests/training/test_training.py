@@ -127,16 +127,29 @@ def test_a_run_written_before_an_option_existed_resumes(tmp_path):
     assert train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=2), progress=False)["epochs_trained"] == 2
 
 
-def test_a_time_budget_ends_the_run_at_the_epoch_past_it_with_a_checkpoint(tmp_path):
+def test_a_time_budget_ends_the_run_after_the_batch_past_it_with_a_checkpoint(tmp_path):
     eps = _episodes()
     mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
     cfg = TrainConfig(epochs=20, checkpoint_every=10)
     m = train_layer(tmp_path / "r", eps, mc, cfg, progress=False, max_train_seconds=1e-9)
-    assert m["budget_stopped"] and m["epochs_trained"] == 1  # not epoch 10, the next checkpoint
+    n_batches = -(-m["train_sequences"] // cfg.batch_size)
+    assert n_batches >= 3
+    # one batch of epoch 1, not the rest of it, nor epoch 10 (the next checkpoint)
+    assert m["budget_stopped"] and m["epochs_trained"] == 1 and m["last_epoch_share"] == 1 / n_batches
     assert [p.name for p in (tmp_path / "r/checkpoints").iterdir()] == ["epoch-000001.pt"]
     history = torch.load(tmp_path / "r/last.pt", weights_only=False)["history"]
     assert history[-1]["val_loss"] != ""  # selectable as a checkpoint
     assert train_layer(tmp_path / "r", eps, mc, cfg, progress=False, max_train_seconds=1e-9)["epochs_trained"] == 1
+
+
+def test_a_budget_that_cuts_the_only_epoch_is_reported_as_stopped(tmp_path):
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    cut = train_layer(tmp_path / "cut", eps, mc, TrainConfig(epochs=1), progress=False, max_train_seconds=1e-9)
+    whole = train_layer(tmp_path / "whole", eps, mc, TrainConfig(epochs=1), progress=False, max_train_seconds=1e9)
+    assert cut["budget_stopped"] and cut["epochs_trained"] == 1 and cut["last_epoch_share"] < 1
+    assert not whole["budget_stopped"] and whole["last_epoch_share"] == 1
+    assert (tmp_path / "cut/losses.csv").read_text().splitlines()[0] == "epoch,train_loss,val_loss,wall_s,share"
 
 
 def test_training_beats_holding_the_last_state(tmp_path):

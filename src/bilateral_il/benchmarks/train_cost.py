@@ -59,7 +59,7 @@ def time_to_rule(episodes, model: str, scheme: str, sizes: dict, upper_sizes: di
     times, losses = [], []
     bar = tqdm(total=round(budget_s), desc=f"{model} {layer}", unit="s", disable=not progress)
 
-    def on_epoch(epoch, train_loss, val_loss, wall, _opt):
+    def on_epoch(epoch, train_loss, val_loss, wall, _opt, _share):
         times.append((times[-1] if times else 0.0) + wall)
         losses.append(val_loss)
         bar.update(min(round(times[-1]), round(budget_s)) - bar.n)

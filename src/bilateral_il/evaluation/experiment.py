@@ -298,11 +298,16 @@ def _train_seconds(run: Path) -> float:
 
 
 def _epochs(run: Path) -> dict:
-    """Per layer: epochs trained, planned, and whether the time budget ended the training."""
+    """Per layer: epochs trained (with the share of a last epoch its budget cut, e.g. 0.25), planned, and whether
+    the time budget ended the training."""
+    def trained(m: dict) -> float:
+        epochs = m.get("epochs_trained", m["epochs"]) - 1 + m.get("last_epoch_share", 1.0)
+        return round(epochs) if abs(epochs - round(epochs)) < 1e-9 else round(epochs, 2)
+
     out = {}
     for name, d in _layers(run).items():
         ms = [json.loads((m / "metrics.json").read_text()) for m in (_members(run, name) if name != "model" else [d])]
-        out[name] = {"trained": min(m.get("epochs_trained", m["epochs"]) for m in ms), "planned": ms[0]["epochs"],
+        out[name] = {"trained": min(trained(m) for m in ms), "planned": ms[0]["epochs"],
                      "budget_stopped": any(m.get("budget_stopped", False) for m in ms)}  # an ensemble's least
     return out
 
@@ -942,12 +947,14 @@ def report_markdown(s: dict) -> str:
     trained, held = s["conditions"]["trained"], s["conditions"]["held_out"]
     cols = sorted(trained + held, key=float, reverse=True)
     unit = "mm" if s["conditions"]["key"] == "paper_height_mm" else "deg"
+    trials = s["preset_settings"]["trials"]
     lines = [f"# {s['experiment']} ({s['preset']} preset)", "",
              f"`{s['command']}` on {s['date']}, "
              f"{s['machine']}; {s['wall_seconds'] / 60:.1f} min of wall time in all ({_stage_minutes(s)}).", "",
              "## Success rate per condition", "",
-             f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({s['preset_settings']['trials']} "
-             f"perturbed trials per condition × {s['preset_settings']['selection']} selected checkpoint(s)).", "",
+             f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({trials} perturbed "
+             f"trial{'' if trials == 1 else 's'} per condition at each selected checkpoint, at most "
+             f"{s['preset_settings']['selection']}: the epochs in the last column).", "",
              "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " | checkpoints |",
              "|---|" + "---|" * (len(cols) + 1)]
     for key, r in s["methods"].items():

@@ -106,7 +106,7 @@ def _write_bytes(path: Path, data: bytes) -> None:
 
 def _write_losses(path: Path, history: list[dict]) -> None:
     out = io.StringIO()
-    w = csv.DictWriter(out, fieldnames=["epoch", "train_loss", "val_loss", "wall_s"])
+    w = csv.DictWriter(out, fieldnames=["epoch", "train_loss", "val_loss", "wall_s", "share"])
     w.writeheader()
     w.writerows(history)
     with atomic_path(path) as tmp:
@@ -118,8 +118,8 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                 stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None,
                 labelled: list[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
     """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends, with a
-    checkpoint, at the first epoch past that much training time (metrics say `budget_stopped`), and stays ended on
-    resume.
+    checkpoint, after the batch that spends that much training time (metrics say `budget_stopped`, and which share
+    of its last epoch's batches it trained), and stays ended on resume.
     `labelled`: extra training sequences with given targets, in SI (see `labelled_tensors`; DAgger's)."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
@@ -160,9 +160,9 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
         optimiser.load_state_dict(state["optimiser"])
         start, history = state["epoch"], state["history"]
 
-    def on_epoch(epoch, train_loss, val_loss, wall, opt):
+    def on_epoch(epoch, train_loss, val_loss, wall, opt, share):
         history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": "" if val_loss is None else val_loss,
-                        "wall_s": wall})
+                        "wall_s": wall, "share": share})
         if over_budget() and val_loss is None:  # the run ends here: validate and checkpoint this epoch
             model.eval()
             val_loss = history[-1]["val_loss"] = evaluate(model, val_data, cfg.ar)
@@ -178,20 +178,24 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
             if over_budget():
                 raise _Budget()
 
-    over_budget = lambda: max_train_seconds is not None and sum(h["wall_s"] for h in history) >= max_train_seconds  # noqa: E731
+    spent = lambda: sum(h["wall_s"] for h in history)  # noqa: E731
+    over_budget = lambda: max_train_seconds is not None and spent() >= max_train_seconds  # noqa: E731
     if start < cfg.epochs and not over_budget():
         try:
-            train(model, train_data, val_data, cfg, start, optimiser, on_epoch, progress)
+            train(model, train_data, val_data, cfg, start, optimiser, on_epoch, progress,
+                  budget_s=None if max_train_seconds is None else max_train_seconds - spent())
         except _Stop:
             return {"stopped_after_epoch": history[-1]["epoch"]}
         except _Budget:
             pass
     model.eval()
+    last_share = history[-1].get("share", 1.0) if history else 1.0  # runs written before it: whole epochs
     metrics = {"val_loss": evaluate(model, val_data, cfg.ar), "val_loss_teacher_forced": evaluate(model, val_data, 1),
                "val_loss_free_running": evaluate(model, val_data, FREE_RUNNING),
-               "hold_baseline_val_loss": hold, "train_seconds": float(sum(h["wall_s"] for h in history)),
+               "hold_baseline_val_loss": hold, "train_seconds": float(spent()),
                "epochs": cfg.epochs, "epochs_trained": history[-1]["epoch"] if history else 0,
-               "budget_stopped": bool(history) and history[-1]["epoch"] < cfg.epochs, "ar": cfg.ar,
+               "last_epoch_share": last_share,
+               "budget_stopped": bool(history) and (history[-1]["epoch"] < cfg.epochs or last_share < 1), "ar": cfg.ar,
                "train_sequences": len(d.train["inputs"]), "labelled_sequences": len(labelled),
                "val_sequences": len(d.val["inputs"])}
     write_json(layer_dir / "metrics.json", metrics)

@@ -180,10 +180,12 @@ def evaluate(model: BilateralModel, data: dict, ar: int) -> float:
 
 
 def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainConfig, start_epoch: int = 0,
-          optimiser: torch.optim.Optimizer | None = None, on_epoch=None, progress: bool = True) -> torch.optim.Optimizer:
-    """Epochs start_epoch+1 … cfg.epochs. on_epoch(epoch, train_loss, val_loss or None, wall_s, optimiser) is
+          optimiser: torch.optim.Optimizer | None = None, on_epoch=None, progress: bool = True,
+          budget_s: float | None = None) -> torch.optim.Optimizer:
+    """Epochs start_epoch+1 … cfg.epochs. on_epoch(epoch, train_loss, val_loss or None, wall_s, optimiser, share) is
     called after each (the caller writes logs and checkpoints); wall_s is the epoch's training time, without its
-    validation pass."""
+    validation pass. budget_s: training seconds left; the epoch that spends them ends after that batch, with
+    `share` < 1 the part of its batches trained (one epoch of a big model can take many budgets)."""
     optimiser = optimiser or torch.optim.Adam(model.parameters(), lr=cfg.lr)
     n = train_data["inputs"].shape[0]
     bar = tqdm(range(start_epoch + 1, cfg.epochs + 1), initial=start_epoch, total=cfg.epochs, desc="train",
@@ -191,12 +193,16 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
     weights = target_weights(model, cfg.angle_weight)
     noise = cfg.goal_noise > 0 and "goals" in train_data
     input_std = input_noise_std(model, cfg)
+    spent = 0.0
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
         rng = np.random.default_rng([cfg.seed, epoch, 1])
         losses = []
-        for idx in batches(n, cfg.batch_size, cfg.seed, epoch):
+        order = batches(n, cfg.batch_size, cfg.seed, epoch)
+        for idx in order:
+            if losses and budget_s is not None and spent + time.perf_counter() - t0 >= budget_s:
+                break
             batch = {k: v[idx] for k, v in train_data.items()}
             if noise:
                 batch["goals"] = noisy_goals(batch["goals"], model.config.goal.period, cfg.goal_noise, rng)
@@ -206,11 +212,13 @@ def train(model: BilateralModel, train_data: dict, val_data: dict, cfg: TrainCon
             losses.append(run_sequences(model, batch, cfg.ar, cfg.chunk, optimiser, cfg.grad_clip, weights))
         train_loss = float(np.mean(losses))
         wall = time.perf_counter() - t0  # training time: the validation pass is not counted
+        spent += wall
+        share = len(losses) / len(order)
         val_loss = None
         if epoch % cfg.checkpoint_every == 0 or epoch == cfg.epochs:
             model.eval()
             val_loss = evaluate(model, val_data, cfg.ar)
         bar.set_postfix(loss=f"{train_loss:.2e}", val=f"{val_loss:.2e}" if val_loss is not None else "-")
         if on_epoch is not None:
-            on_epoch(epoch, train_loss, val_loss, wall, optimiser)
+            on_epoch(epoch, train_loss, val_loss, wall, optimiser, share)
     return optimiser
