@@ -482,9 +482,11 @@ def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):
         (tmp_path / name / "metrics.json").write_text(json.dumps({"epochs": 300} | metrics))
         return tmp_path / name
 
-    cut = run("fsrnn", epochs_trained=1, last_epoch_share=0.25, budget_stopped=True)
+    cut = run("fsrnn", epochs_trained=1, last_epoch_share=0.25, epochs_share=0.25, budget_stopped=True)
     assert _epochs(cut) == {"model": {"trained": 0.25, "planned": 300, "budget_stopped": True}}
-    later = run("mtrnn", epochs_trained=3, last_epoch_share=0.5, budget_stopped=True)
-    assert _epochs(later)["model"]["trained"] == 2.5
+    resumed = run("mtrnn", epochs_trained=4, last_epoch_share=1.0, epochs_share=3.29, budget_stopped=True)
+    assert _epochs(resumed)["model"]["trained"] == 3.29  # epoch 2 was cut, then a resume trained 3 and 4
+    almost = run("cwrnn", epochs_trained=1, last_epoch_share=0.996, epochs_share=0.996, budget_stopped=True)
+    assert _epochs(almost)["model"]["trained"] == 0.99  # rounded down: never a whole epoch
     older = run("lstm", epochs_trained=4, budget_stopped=True)  # written before the share was kept: whole epochs
     assert _epochs(older)["model"]["trained"] == 4 and isinstance(_epochs(older)["model"]["trained"], int)

@@ -142,6 +142,21 @@ def test_a_time_budget_ends_the_run_after_the_batch_past_it_with_a_checkpoint(tm
     assert train_layer(tmp_path / "r", eps, mc, cfg, progress=False, max_train_seconds=1e-9)["epochs_trained"] == 1
 
 
+def test_a_resumed_run_counts_the_time_it_already_spent(tmp_path):
+    eps = _episodes()
+    mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})
+    first = train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=1), progress=False)
+    n_batches = -(-first["train_sequences"] // TrainConfig().batch_size)
+    state = torch.load(tmp_path / "r/last.pt", weights_only=False)
+    del state["history"][0]["share"]  # as written before the share was kept
+    torch.save(state, tmp_path / "r/last.pt")
+    m = train_layer(tmp_path / "r", eps, mc, TrainConfig(epochs=3), progress=False,
+                    max_train_seconds=state["history"][0]["wall_s"] + 1e-9)
+    assert m["epochs_trained"] == 2 and m["last_epoch_share"] == 1 / n_batches and m["budget_stopped"]
+    assert m["epochs_share"] == 1 + 1 / n_batches
+    assert (tmp_path / "r/losses.csv").read_text().splitlines()[1].endswith(",")  # epoch 1: no share written
+
+
 def test_a_budget_that_cuts_the_only_epoch_is_reported_as_stopped(tmp_path):
     eps = _episodes()
     mc = ModelConfig("lstm", "f2fl", 1, {"hidden": 8})

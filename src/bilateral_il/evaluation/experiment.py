@@ -17,6 +17,7 @@ import gc
 import json
 import multiprocessing
 import os
+import math
 import platform
 import re
 import shutil
@@ -300,9 +301,9 @@ def _train_seconds(run: Path) -> float:
 def _epochs(run: Path) -> dict:
     """Per layer: epochs trained (with the share of a last epoch its budget cut, e.g. 0.25), planned, and whether
     the time budget ended the training."""
-    def trained(m: dict) -> float:
-        epochs = m.get("epochs_trained", m["epochs"]) - 1 + m.get("last_epoch_share", 1.0)
-        return round(epochs) if abs(epochs - round(epochs)) < 1e-9 else round(epochs, 2)
+    def trained(m: dict) -> float:  # rounded down: a cut epoch never reads as whole
+        epochs = m.get("epochs_share", m.get("epochs_trained", m["epochs"]))
+        return round(epochs) if abs(epochs - round(epochs)) < 1e-9 else math.floor(epochs * 100 + 1e-6) / 100
 
     out = {}
     for name, d in _layers(run).items():

@@ -118,8 +118,9 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                 stop_after_epoch: int | None = None, report=None, max_train_seconds: float | None = None,
                 labelled: list[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
     """Train (or resume) one layer in layer_dir; returns its metrics. With max_train_seconds the run ends, with a
-    checkpoint, after the batch that spends that much training time (metrics say `budget_stopped`, and which share
-    of its last epoch's batches it trained), and stays ended on resume.
+    checkpoint, after the batch that spends that much training time (metrics say `budget_stopped`, which share of
+    its last epoch's batches it trained, and `epochs_share` the epochs' shares summed), and stays ended on resume; a
+    resume to more time goes on at the next epoch, the cut one stays cut.
     `labelled`: extra training sequences with given targets, in SI (see `labelled_tensors`; DAgger's)."""
     layer_dir = Path(layer_dir)
     config = {"model": model_cfg.to_dict(), "train": cfg.to_dict(), "grid": grid, "data": data_source,
@@ -194,7 +195,7 @@ def train_layer(layer_dir: Path, episodes: list[Episode], model_cfg: ModelConfig
                "val_loss_free_running": evaluate(model, val_data, FREE_RUNNING),
                "hold_baseline_val_loss": hold, "train_seconds": float(spent()),
                "epochs": cfg.epochs, "epochs_trained": history[-1]["epoch"] if history else 0,
-               "last_epoch_share": last_share,
+               "last_epoch_share": last_share, "epochs_share": float(sum(h.get("share", 1.0) for h in history)),
                "budget_stopped": bool(history) and (history[-1]["epoch"] < cfg.epochs or last_share < 1), "ar": cfg.ar,
                "train_sequences": len(d.train["inputs"]), "labelled_sequences": len(labelled),
                "val_sequences": len(d.val["inputs"])}
