@@ -15,9 +15,9 @@ from __future__ import annotations
 import ctypes
 import gc
 import json
+import math
 import multiprocessing
 import os
-import math
 import platform
 import re
 import shutil
