@@ -419,7 +419,7 @@ def cmd_eval(args) -> int:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
                           not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint,
                           upper_measure_every=args.upper_measure_every, goal_floor_mm=args.goal_floor_mm,
-                          horizontal_lag_ms=args.horizontal_lag_ms)
+                          horizontal_lag_ms=args.horizontal_lag_ms, judged_texts=args.judged_texts)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -842,6 +842,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="several epochs: the share that succeed per condition, as the paper's tables")
     ev.add_argument("--drive-lower-with", help="a dataset whose first episode's follower state drives a hierarchy's "
                                                "lower layer in place of its upper layer (experiment 3)")
+    ev.add_argument("--judged-texts", type=_positive_int, default=None, metavar="N",
+                    help="writing: a trial succeeds when its first N texts pass, every letter still judged (1: the "
+                         "paper's ABC task, as bil experiment write-abc judges; default: every text the trial writes)")
     ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
     ev.add_argument("--horizontal-lag-ms", type=float, default=0.0, metavar="MS",
                     help="deviation from the paper (option): the angles sent put the tip where the prediction of MS "

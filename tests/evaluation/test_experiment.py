@@ -490,3 +490,17 @@ def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):
     assert _epochs(almost)["model"]["trained"] == 0.99  # rounded down: never a whole epoch
     older = run("lstm", epochs_trained=4, budget_stopped=True)  # written before the share was kept: whole epochs
     assert _epochs(older)["model"]["trained"] == 4 and isinstance(_epochs(older)["model"]["trained"], int)
+
+
+def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when_judged_otherwise(tmp_path):
+    from bilateral_il.evaluation.experiment import _evaluated, _judged_sentence
+    assert EXPERIMENTS["write-abc"].judged_texts == 1
+    assert all(EXPERIMENTS[n].judged_texts is None for n in ("write-b", "write-xyz", "wipe"))
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": None}))
+    assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None  # judged on all 3 ABC's
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}}))  # written before judged_texts
+    assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None
+    assert _evaluated(tmp_path / "none", None) is None
+    sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
+    assert "its first ABC passes (the paper's task); it writes 3 ABC's" in sentence
+    assert _judged_sentence({"judged_texts": None}) == _judged_sentence({}) == ""

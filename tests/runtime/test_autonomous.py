@@ -68,6 +68,12 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", str(run), "--heights", "45", "--horizontal-lag-ms", "150", "--out", str(tmp_path / "z")]) == 2
     assert "--horizontal-lag-ms 150 is out of range: valid is 0 to 100 ms" in capsys.readouterr().err
+    assert main(["eval", str(run), "--heights", "45", "--judged-texts", "2", "--out", str(tmp_path / "w")]) == 2
+    assert "2 judged texts; expected 1 to the 1 its trials write" in capsys.readouterr().err
+    assert main(["eval", str(run), "--heights", "45", "--trials", "1", "--judged-texts", "1", "--out",
+                 str(tmp_path / "v"), "--quiet"]) == 0
+    one = json.loads((tmp_path / "v" / "eval_info.json").read_text())
+    assert one["judged_texts"] == 1 and one["per_episode"][0]["judge"]["deciding_letters"] == 1
 
 
 def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_height():

@@ -115,3 +115,18 @@ def test_wiping_judge_coverage_and_contact():
     assert bad["contact_ratio"] < 1.0
     far = judge_wiping(back_and_forth + [0.0, 0.03], np.full(len(fn), 1.0), [line])
     assert not far["success"] and "erased" in far["reasons"][0]
+
+
+def test_only_the_deciding_letters_decide_success():
+    from bilateral_il.tasks import judge_writing
+    letters = writing_letters("AB", 2, OperatorStyle())  # A B A B: two texts of two letters
+    written = letters[:3] + [("B", letters[3][1][:2])]  # the last B's lower bump never drawn
+    uvw, fn = _ink_from_template(written)
+    every = judge_writing(uvw, fn, letters)
+    assert not every["success"] and every["letters_ok"] == 3 and every["deciding_letters"] == 4
+    first_text = judge_writing(uvw, fn, letters, deciding_letters=2)
+    assert first_text["success"] and first_text["reasons"] == []
+    assert (first_text["letters_ok"], first_text["letters_total"]) == (3, 4)  # every letter still judged
+    assert not judge_writing(uvw, fn, letters, deciding_letters=4)["success"]
+    with pytest.raises(ValueError, match="deciding_letters 5"):
+        judge_writing(uvw, fn, letters, deciding_letters=5)

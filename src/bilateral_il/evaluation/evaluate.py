@@ -53,11 +53,13 @@ def letters_of(task: Task, strokes: list[np.ndarray]) -> list[tuple[str, list[np
     return out
 
 
-def judge(task: Task, arrays: dict, strokes: list[np.ndarray]) -> dict:
-    """Against these template strokes: the nominal ones for a learned policy, a demonstration's own for its replay."""
+def judge(task: Task, arrays: dict, strokes: list[np.ndarray], judged_texts: int | None = None) -> dict:
+    """Against these template strokes: the nominal ones for a learned policy, a demonstration's own for its replay.
+    `judged_texts` (writing): the texts at the start of the run that decide success (None: all it writes)."""
     uvw = task.frame.to_surface(arrays["tip_pos_m"])
     if task.kind == "write":
-        return judge_writing(uvw, arrays["normal_force_n"], letters_of(task, strokes))
+        deciding = None if judged_texts is None else judged_texts * len(task.text)
+        return judge_writing(uvw, arrays["normal_force_n"], letters_of(task, strokes), deciding_letters=deciding)
     return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
 
 
@@ -106,7 +108,7 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
 
 
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True,
-          horizontal_lag_ms: float = 0.0):
+          horizontal_lag_ms: float = 0.0, judged_texts: int | None = None):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
     strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""
     task = trial_task(info, condition)
@@ -114,7 +116,7 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     q0 = inverse(operator.start_position_m)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, info["duration_s"], Perturbation.sample(rng), rng,
                                     interpolate, horizontal_lag_ms)
-    verdict = judge(task, arrays, strokes)
+    verdict = judge(task, arrays, strokes, judged_texts)
     verdict["success"] = bool(verdict["success"] and reason is None)
     if reason:
         verdict["reasons"] = [f"watchdog: {reason}"] + verdict["reasons"]
@@ -136,12 +138,20 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
              checkpoints: list[int | None] = (None,), interpolate: bool = True, drive_lower_with: np.ndarray | None = None,
              progress: bool = True, task: dict | None = None, upper_checkpoint: int | None = None,
              upper_measure_every: int = 1, checkpoints_of: str = "lower",
-             goal_floor_mm: float | None = None, horizontal_lag_ms: float = 0.0) -> dict:
+             goal_floor_mm: float | None = None, horizontal_lag_ms: float = 0.0,
+             judged_texts: int | None = None) -> dict:
     """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
-    paper's selection for its hierarchies), the lower layer then at its last epoch."""
+    paper's selection for its hierarchies), the lower layer then at its last epoch. `judged_texts`: a writing
+    trial succeeds when its first so many texts do (the paper's ABC task: 1), every letter still judged; None: all."""
     info = run_task(run) | (task or {})
+    if judged_texts is not None:
+        reps = info.get("repetitions") or 1
+        if info["kind"] != "write":
+            raise PolicyError(f"{run}: judged texts apply to writing; this run's task is {info['kind']}")
+        if not 1 <= judged_texts <= reps:
+            raise PolicyError(f"{run}: {judged_texts} judged texts; expected 1 to the {reps} its trials write")
     of_upper = checkpoints_of == "upper"
     policies = {c: Policy(run, None if of_upper else c, drive_lower_with, c if of_upper else upper_checkpoint,
                           upper_measure_every, goal_floor_mm)
@@ -157,7 +167,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
         task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
-                                                       horizontal_lag_ms)
+                                                       horizontal_lag_ms, judged_texts)
         success = verdict["success"]
         successes += success
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
@@ -186,7 +196,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
               "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
-              "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm,
+              "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm, "judged_texts": judged_texts,
               "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms, "gains": asdict(gains)}
     write_json(out / "eval_info.json", result)
     return result

@@ -148,6 +148,9 @@ class Experiment:
     quick_trials: int | None = None
     """Trials per condition at the quick preset in place of its 3 (None: 3): write-b's 12 s episodes afford the 10
     a condition that issue 6 asks of a success rate within the preset's 15 minutes; wiping's and ABC's do not."""
+    judged_texts: int | None = None
+    """The texts at the start of a trial that decide its success (None: all it writes). write-abc: 1, the paper's
+    task (one ABC in about 20 s, §V-B); a trial runs a demonstration file's length, which holds three."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -188,7 +191,7 @@ RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE, quick_trials=10),
-    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE),
+    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, judged_texts=1),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
     "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
 }
@@ -490,10 +493,10 @@ def _list_members(job: _TrainJob, settings: dict, seed: int) -> None:
 
 
 def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,
-              trajectories: dict | None = None, progress: bool = False) -> dict:
+              trajectories: dict | None = None, progress: bool = False, judged_texts: int | None = None) -> dict:
     """Evaluate (or read back) one trained job at every condition into out/eval/<key>: what results.json keeps of
     it beside its training. `trajectories` (write-xyz): a direct-teaching trajectory per height drives the lower
-    layer."""
+    layer. `judged_texts`: Experiment.judged_texts; an evaluation judged otherwise is run again."""
     run, eval_dir = job.run, out / "eval" / job.key
     run_time = recipe(job.recipe_name).run_time(job.method.model)
     # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
@@ -502,9 +505,9 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
     selected, ckpts = _tested_checkpoints(run, preset, on_upper)
     if trajectories is None:
-        info = _evaluated(eval_dir) or evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts,
-                                                progress=progress, checkpoints_of="upper" if on_upper else "lower",
-                                                **run_time)
+        info = _evaluated(eval_dir, judged_texts) or \
+            evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts, progress=progress,
+                     checkpoints_of="upper" if on_upper else "lower", judged_texts=judged_texts, **run_time)
         per_condition = info["per_condition"]
     else:
         per_condition = {}
@@ -741,7 +744,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
         stage(f"train and eval on {workers} processes")
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
-                             trajectories=trajectories)
+                             trajectories=trajectories, judged_texts=experiment.judged_texts)
         trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation,
                                                           on_task=record)
         for _ in plans[1:] + plans:  # the other training and evaluation stages ran in this one: no times of their own
@@ -757,7 +760,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         evaluated = {}
         for job in plans:
             stage(f"eval {job.key}")
-            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress)
+            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress,
+                                           experiment.judged_texts)
     for job in plans:
         results[job.key].update(evaluated[job.key])
 
@@ -769,6 +773,9 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
+               "judged_texts": None if experiment.judged_texts is None else  # of the texts a trial writes
+               {"text": experiment.text, "deciding": experiment.judged_texts,
+                "written": experiment.tasks(preset, trained)[0].repetitions},
                "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
     if "data" in collected and "data" not in datasets:  # the PE figure's: the paper recipe's demonstrations
@@ -830,9 +837,11 @@ def _letter_rates(eval_dir: Path) -> dict:
     return {k: ok / total for k, (ok, total) in counts.items()}
 
 
-def _evaluated(eval_dir: Path) -> dict | None:
+def _evaluated(eval_dir: Path, judged_texts: int | None = None) -> dict | None:
+    """The evaluation already in eval_dir, if it was judged on these texts (None: every text)."""
     path = eval_dir / "eval_info.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    info = json.loads(path.read_text()) if path.exists() else None
+    return info if info is not None and info.get("judged_texts") == judged_texts else None
 
 
 def figures(out: Path, summary: dict, episodes) -> None:
@@ -944,6 +953,16 @@ def _hierarchy_claims(s: dict) -> list[str]:
     return lines
 
 
+def _judged_sentence(s: dict) -> str:
+    texts = s.get("judged_texts")
+    if not texts:
+        return ""
+    text, n, written = texts["text"], texts["deciding"], texts["written"]
+    first = f"its first {text}" if n == 1 else f"its first {n} {text}'s"
+    return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task); it writes {written} "
+            f"{text}'s, a demonstration file's length, and the letters table counts every letter.")
+
+
 def report_markdown(s: dict) -> str:
     trained, held = s["conditions"]["trained"], s["conditions"]["held_out"]
     cols = sorted(trained + held, key=float, reverse=True)
@@ -955,7 +974,7 @@ def report_markdown(s: dict) -> str:
              "## Success rate per condition", "",
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({trials} perturbed "
              f"trial{'' if trials == 1 else 's'} per condition at each selected checkpoint, at most "
-             f"{s['preset_settings']['selection']}: the epochs in the last column).", "",
+             f"{s['preset_settings']['selection']}: the epochs in the last column)." + _judged_sentence(s), "",
              "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " | checkpoints |",
              "|---|" + "---|" * (len(cols) + 1)]
     for key, r in s["methods"].items():

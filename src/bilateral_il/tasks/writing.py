@@ -102,11 +102,16 @@ MAX_FORCE_N = 3.0
 
 
 def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
-                  dt_s: float = 1e-3) -> dict:
-    """The whole verdict on a writing run: every letter (in order) and the force."""
+                  dt_s: float = 1e-3, deciding_letters: int | None = None) -> dict:
+    """The whole verdict on a writing run: every letter (in order) and the force. `deciding_letters`: only the first
+    so many letters decide success (the paper's ABC task is one ABC, where a trial runs a file of three); every
+    letter is still judged and counted in letters_ok, and the force is judged over the whole run."""
     from .ink import INK_FORCE_N  # noqa: PLC0415
 
-    judged = judge_letters(ink_uvw, normal_force_n, letters, dt_s)
+    if deciding_letters is not None and not 1 <= deciding_letters <= len(letters):
+        raise ValueError(f"deciding_letters {deciding_letters}: expected 1 to the {len(letters)} letters of the run")
+    every = judge_letters(ink_uvw, normal_force_n, letters, dt_s)
+    judged = every[:deciding_letters]
     normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
     down = normal_force_n > INK_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
@@ -121,5 +126,6 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     if normal_force_n.max() >= MAX_FORCE_N:
         reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
-            "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in judged],
-            "letters_ok": sum(j.success for j in judged), "letters_total": len(judged)}
+            "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in every],
+            "letters_ok": sum(j.success for j in every), "letters_total": len(every),
+            "deciding_letters": len(judged)}
