@@ -490,6 +490,8 @@ def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):
     assert _epochs(almost)["model"]["trained"] == 0.99  # rounded down: never a whole epoch
     older = run("lstm", epochs_trained=4, budget_stopped=True)  # written before the share was kept: whole epochs
     assert _epochs(older)["model"]["trained"] == 4 and isinstance(_epochs(older)["model"]["trained"], int)
+    last_only = run("prop1", epochs_trained=108, last_epoch_share=0.38, budget_stopped=True)  # before epochs_share
+    assert _epochs(last_only)["model"]["trained"] == 107.38
 
 
 def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when_judged_otherwise(tmp_path):

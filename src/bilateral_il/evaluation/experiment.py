@@ -305,7 +305,8 @@ def _epochs(run: Path) -> dict:
     """Per layer: epochs trained (with the share of a last epoch its budget cut, e.g. 0.25), planned, and whether
     the time budget ended the training."""
     def trained(m: dict) -> float:  # rounded down: a cut epoch never reads as whole
-        epochs = m.get("epochs_share", m.get("epochs_trained", m["epochs"]))
+        # runs written before epochs_share: their last epoch's share (a8b50c4), or whole epochs (before it)
+        epochs = m.get("epochs_share", m.get("epochs_trained", m["epochs"]) - 1 + m.get("last_epoch_share", 1.0))
         return round(epochs) if abs(epochs - round(epochs)) < 1e-9 else math.floor(epochs * 100 + 1e-6) / 100
 
     out = {}
