@@ -127,6 +127,8 @@ def test_only_the_deciding_letters_decide_success():
     first_text = judge_writing(uvw, fn, letters, deciding_letters=2)
     assert first_text["success"] and first_text["reasons"] == []
     assert (first_text["letters_ok"], first_text["letters_total"]) == (3, 4)  # every letter still judged
+    stops = [letter["stop_tick"] for letter in every["letters"]]
+    assert stops == sorted(stops) and first_text["deciding_stop_tick"] == stops[1] < stops[3] < len(fn)
     assert not judge_writing(uvw, fn, letters, deciding_letters=4)["success"]
     with pytest.raises(ValueError, match="deciding_letters 5"):
         judge_writing(uvw, fn, letters, deciding_letters=5)

@@ -123,6 +123,13 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     return task, arrays, strokes, reason, verdict
 
 
+def _deciding_part(task: Task, arrays: dict, strokes: list[np.ndarray], judged_texts: int, verdict: dict):
+    """A trial's ink up to where its deciding letters' last pen-down segment ends, and their template strokes."""
+    n_strokes = sum(len(s) for _, s in letters_of(task, strokes)[:judged_texts * len(task.text)])
+    stop = verdict.get("deciding_stop_tick") or len(arrays["tip_pos_m"])
+    return {k: v[:stop] for k, v in arrays.items()}, strokes[:n_strokes]
+
+
 def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict) -> None:
     table = pa.table({"tip_pos_m": pa.FixedSizeListArray.from_arrays(pa.array(arrays["tip_pos_m"].ravel()), 3),
                       "normal_force_n": pa.array(arrays["normal_force_n"]),
@@ -175,6 +182,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         per_episode.append(entry)
         name = f"{condition_key(cond)}-trial{k:02d}" + ("" if ckpt is None else f"-epoch{ckpt}")
         _write_trace(out / "episodes" / f"{name}.parquet", arrays, strokes, {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
+        if judged_texts is not None:  # the figure shows what was judged: the deciding letters' ink and templates
+            arrays, strokes = _deciding_part(task, arrays, strokes, judged_texts, verdict)
         traces.setdefault(condition_key(cond), []).append((task, arrays, strokes, success))
         bar.set_postfix(success=f"{successes}/{i + 1}")
     per_condition = {}
@@ -191,7 +200,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
         fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
         ok = sum(s for *_, s in runs)
-        ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed")
+        judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} texts)"
+        ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")
     result = {"per_episode": per_episode,
               "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),

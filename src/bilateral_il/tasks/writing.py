@@ -44,6 +44,8 @@ class LetterJudgement:
     offset_mm: tuple[float, float] = (float("nan"), float("nan"))
     success: bool = False
     reasons: list[str] = field(default_factory=list)
+    stop_tick: int | None = None
+    """Where its last pen-down segment ends (exclusive), None without one."""
 
     def to_dict(self) -> dict:
         """JSON-ready: NaN (a figure that could not be computed) becomes None."""
@@ -61,7 +63,7 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     for index, (char, strokes) in enumerate(letters):
         mine = runs[next_run:next_run + len(strokes)]
         next_run += len(strokes)
-        j = LetterJudgement(char, index, len(mine), len(strokes))
+        j = LetterJudgement(char, index, len(mine), len(strokes), stop_tick=mine[-1][1] if mine else None)
         if len(mine) != len(strokes):
             j.reasons.append(f"{len(mine)} pen-down segments where the letter has {len(strokes)} strokes")
         if mine:
@@ -128,4 +130,5 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
             "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in every],
             "letters_ok": sum(j.success for j in every), "letters_total": len(every),
-            "deciding_letters": len(judged)}
+            "deciding_letters": len(judged),
+            "deciding_stop_tick": max((j.stop_tick for j in judged if j.stop_tick is not None), default=None)}
