@@ -506,3 +506,17 @@ def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when
     sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
     assert "its first ABC passes (the paper's task); it writes 3 ABC's" in sentence
     assert _judged_sentence({"judged_texts": None}) == _judged_sentence({}) == ""
+
+
+def test_the_papers_verdict_asks_one_checkpoint_to_succeed_at_every_condition():
+    from bilateral_il.evaluation.experiment import paper_verdict
+
+    def by_checkpoint(**rates):
+        return {c: {"success_rate": sum(r.values()) / len(r), "per_checkpoint": r} for c, r in rates.items()}
+
+    assert paper_verdict(by_checkpoint(c70={"10": 1.0, "20": 0.0}, c45={"10": 1.0, "20": 1.0})) == "success"
+    assert paper_verdict(by_checkpoint(c70={"10": 1.0, "20": 0.0}, c45={"10": 0.0, "20": 1.0})) == "partial success"
+    assert paper_verdict(by_checkpoint(c70={"10": 0.0}, c45={"10": 0.0})) == "failure"
+    one = {"70": {"success_rate": 0.3}, "45": {"success_rate": 0.1}}  # one checkpoint, several trials a condition
+    assert paper_verdict(one) == "success"
+    assert paper_verdict(one | {"20": {"success_rate": 0.0}}) == "partial success"

@@ -123,13 +123,19 @@ PAPER_RESULTS = {
                                    "fsrnn-f2fl": {"70": 0.8, "60": 0.4, "45": 0.6, "35": 0.2, "20": 0.2},
                                    "mtrnn-f2l": {"70": 0.4, "60": 0.4, "45": 0.6, "35": 0.8, "20": 0.8}},
                   "train_seconds": {"prop1-f2fl": 1300 + 898, "prop2-f2fl": 1815 + 183, "cwrnn-f2fl": 37816,
-                                    "mtrnn-f2l": 71024}},
+                                    "mtrnn-f2l": 71024},
+                  "verdict": {"prop1-f2fl": "success", "prop1-fl2fl": "failure", "prop2-f2fl": "success",
+                              "prop2-fl2fl": "partial success", "cwrnn-f2fl": "success", "fsrnn-f2fl": "partial success",
+                              "mtrnn-f2l": "success", "mtrnn-fl2fl": "failure", "lstm-f2fl": "failure"}},
     "wipe": {"success_rate": {"prop1-f2fl": {"20": 1.0, "15": 1.0, "10": 0.8, "5": 0.8, "0": 1.0},
                               "prop2-f2fl": {"20": 1.0, "15": 1.0, "10": 0.8, "5": 0.8, "0": 0.6},
                               "prop2-fl2fl": {"20": 0.0, "15": 0.0, "10": 0.2, "5": 0.0, "0": 0.8},
                               "cwrnn-f2fl": {"20": 0.4, "15": 0.6, "10": 0.0, "5": 0.4, "0": 0.8},
                               "mtrnn-f2l": {"20": 1.0, "15": 0.8, "10": 1.0, "5": 0.8, "0": 1.0}},
-             "train_seconds": {"prop1-f2fl": 1344 + 3380, "prop2-f2fl": 3616 + 544, "mtrnn-f2l": 75324}},
+             "train_seconds": {"prop1-f2fl": 1344 + 3380, "prop2-f2fl": 3616 + 544, "mtrnn-f2l": 75324},
+             "verdict": {"prop1-f2fl": "success", "prop1-fl2fl": "failure", "prop2-f2fl": "success",
+                         "prop2-fl2fl": "partial success", "cwrnn-f2fl": "partial success", "fsrnn-f2fl": "failure",
+                         "mtrnn-f2l": "success", "mtrnn-fl2fl": "failure", "lstm-f2fl": "failure"}},
 }
 
 
@@ -522,10 +528,21 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
             per_condition.update(info["per_condition"])
     metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
     return {"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
+            "paper_verdict": paper_verdict(per_condition),
             "letter_success_rate": _letter_rates(eval_dir),
             "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
             "checkpoints_of": selected, "eval_dir": str(eval_dir)} | \
         {k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")}
+
+
+def paper_verdict(per_condition: dict) -> str:
+    """The paper's row "Success or Failure" (§V-B): "success" when one tested model (a checkpoint) executes the task
+    at every condition, "partial success" when one does at some, "failure" when none does."""
+    rates = [v.get("per_checkpoint") or {"only": v["success_rate"]} for v in per_condition.values()]
+    models = set().union(*rates)
+    if any(all(r.get(m, 0.0) > 0 for r in rates) for m in models):
+        return "success"
+    return "partial success" if any(x > 0 for r in rates for x in r.values()) else "failure"
 
 
 def _after(plans: list[_TrainJob]) -> dict:
@@ -976,11 +993,14 @@ def report_markdown(s: dict) -> str:
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({trials} perturbed "
              f"trial{'' if trials == 1 else 's'} per condition at each selected checkpoint, at most "
              f"{s['preset_settings']['selection']}: the epochs in the last column)." + _judged_sentence(s), "",
-             "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " | checkpoints |",
-             "|---|" + "---|" * (len(cols) + 1)]
+             "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) +
+             " | checkpoints | the paper's verdict |",
+             "|---|" + "---|" * (len(cols) + 2)]
     for key, r in s["methods"].items():
         lines.append(f"| {_label(key)} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
-                     f" | {', '.join(map(str, r['checkpoints']))} |")
+                     f" | {', '.join(map(str, r['checkpoints']))} | {r.get('paper_verdict', '')} |")
+    lines += ["", "The paper's verdict (its tables' last row): success when one checkpoint succeeds at every "
+              "condition, partial success when one does at some, failure when none does."]
     if any(_label(key) != key for key in s["methods"]):
         lines += ["", f"R: the recipe found in closed loop (docs/closed-loop.md), `{FOUND_RECIPE}`; "
                   "results.json's keys spell it out."]
@@ -1004,11 +1024,12 @@ def report_markdown(s: dict) -> str:
     if paper:
         lines += ["", "## The paper's numbers (real rig, RTX 2080 SUPER)", ""]
         if "success_rate" in paper:
-            lines += ["| method | " + " | ".join(f"{c} {unit}" for c in cols) + " | train time (s) |",
-                      "|---|" + "---|" * (len(cols) + 1)]
-            for key, rates in paper["success_rate"].items():
-                t = paper.get("train_seconds", {}).get(key)
-                lines.append(f"| {key} | " + " | ".join(_pct(rates.get(c)) for c in cols) + f" | {'' if t is None else t} |")
+            lines += ["| method | " + " | ".join(f"{c} {unit}" for c in cols) + " | train time (s) | verdict |",
+                      "|---|" + "---|" * (len(cols) + 2)]
+            for key in dict.fromkeys([*paper["success_rate"], *paper.get("verdict", {})]):
+                rates, t = paper["success_rate"].get(key, {}), paper.get("train_seconds", {}).get(key)
+                lines.append(f"| {key} | " + " | ".join(_pct(rates.get(c)) for c in cols) +
+                             f" | {'' if t is None else t} | {paper.get('verdict', {}).get(key, '')} |")
         else:
             lines += ["| method | result |", "|---|---|"] + [f"| {k} | {v} |" for k, v in paper.items()]
     lines += ["", "## Figures", ""]
