@@ -504,7 +504,7 @@ def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when
     assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None
     assert _evaluated(tmp_path / "none", None) is None
     sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
-    assert "its first ABC passes (the paper's task); it writes 3 ABC's" in sentence
+    assert "its first ABC passes (the paper's task): it runs for that share of a demonstration file of 3" in sentence
     assert _judged_sentence({"judged_texts": None}) == _judged_sentence({}) == ""
 
 

@@ -73,7 +73,7 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     assert main(["eval", str(run), "--heights", "45", "--trials", "1", "--judged-texts", "1", "--out",
                  str(tmp_path / "v"), "--quiet"]) == 0
     one = json.loads((tmp_path / "v" / "eval_info.json").read_text())
-    assert one["judged_texts"] == 1 and one["per_episode"][0]["judge"]["deciding_letters"] == 1
+    assert one["judged_texts"] == 1 and one["per_episode"][0]["judge"]["letters_total"] == 1
 
 
 def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_height():
@@ -102,3 +102,15 @@ def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_heig
             assert tip[2] == pytest.approx(tips[k][2], abs=1e-9), (lag_ms, k)
     with pytest.raises(ValueError, match="horizontal_lag_ms must lie in"):
         AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 10, horizontal_lag_ms=150.0)
+
+
+def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(demo):
+    from bilateral_il.evaluation.evaluate import JUDGED_TAIL_TEXTS, trial
+    info = {"kind": "write", "text": "L", "repetitions": 2, "duration_s": 2.0}
+    lengths = {}
+    for judged in (None, 1):
+        _, arrays, _, _, verdict = trial(FrozenPolicy(demo.leader[0]), info, {"paper_height_mm": 45.0},
+                                         np.random.default_rng(0), preset("sim"), judged_texts=judged)
+        lengths[judged] = len(arrays["tip_pos_m"])
+        assert verdict["letters_total"] == (2 if judged is None else 1)
+    assert lengths == {None: 2000, 1: round(2000 * (1 + JUDGED_TAIL_TEXTS) / 2)}

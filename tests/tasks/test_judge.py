@@ -123,10 +123,11 @@ def test_only_the_deciding_letters_decide_success():
     written = letters[:3] + [("B", letters[3][1][:2])]  # the last B's lower bump never drawn
     uvw, fn = _ink_from_template(written)
     every = judge_writing(uvw, fn, letters)
-    assert not every["success"] and every["letters_ok"] == 3 and every["deciding_letters"] == 4
+    assert not every["success"] and (every["letters_ok"], every["letters_total"]) == (3, 4)
     first_text = judge_writing(uvw, fn, letters, deciding_letters=2)
     assert first_text["success"] and first_text["reasons"] == []
-    assert (first_text["letters_ok"], first_text["letters_total"]) == (3, 4)  # every letter still judged
+    assert (first_text["letters_ok"], first_text["letters_total"]) == (2, 2)
+    assert [letter["success"] for letter in first_text["letters"]] == [True, True, True, False]  # all judged
     stops = [letter["stop_tick"] for letter in every["letters"]]
     assert stops == sorted(stops) and first_text["deciding_stop_tick"] == stops[1] < stops[3] < len(fn)
     assert not judge_writing(uvw, fn, letters, deciding_letters=4)["success"]

@@ -107,6 +107,11 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
     return out
 
 
+JUDGED_TAIL_TEXTS = 0.5
+"""A trial judged on its first texts runs for their share of the demonstrations' length and half a text more: the
+demonstrations' first ABC ends at 31-32 % of their file, so a policy up to about 10 s late is judged on all of it."""
+
+
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True,
           horizontal_lag_ms: float = 0.0, judged_texts: int | None = None):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
@@ -114,7 +119,9 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     task = trial_task(info, condition)
     operator, strokes = make_operator(task, np.zeros(3))
     q0 = inverse(operator.start_position_m)
-    arrays, reason = run_autonomous(policy, task.scene, gains, q0, info["duration_s"], Perturbation.sample(rng), rng,
+    duration_s = info["duration_s"] if judged_texts is None else \
+        info["duration_s"] * min(1.0, (judged_texts + JUDGED_TAIL_TEXTS) / task.repetitions)
+    arrays, reason = run_autonomous(policy, task.scene, gains, q0, duration_s, Perturbation.sample(rng), rng,
                                     interpolate, horizontal_lag_ms)
     verdict = judge(task, arrays, strokes, judged_texts)
     verdict["success"] = bool(verdict["success"] and reason is None)
@@ -151,7 +158,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
     paper's selection for its hierarchies), the lower layer then at its last epoch. `judged_texts`: a writing
-    trial succeeds when its first so many texts do (the paper's ABC task: 1), every letter still judged; None: all."""
+    trial writes and is judged on its first so many texts (the paper's ABC task: 1; JUDGED_TAIL_TEXTS); None: all."""
     info = run_task(run) | (task or {})
     if judged_texts is not None:
         reps = info.get("repetitions") or 1

@@ -155,8 +155,8 @@ class Experiment:
     """Trials per condition at the quick preset in place of its 3 (None: 3): write-b's 12 s episodes afford the 10
     a condition that issue 6 asks of a success rate within the preset's 15 minutes; wiping's and ABC's do not."""
     judged_texts: int | None = None
-    """The texts at the start of a trial that decide its success (None: all it writes). write-abc: 1, the paper's
-    task (one ABC in about 20 s, §V-B); a trial runs a demonstration file's length, which holds three."""
+    """The texts at the start of a trial that it runs for and that decide its success (None: a whole demonstration
+    file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -977,8 +977,9 @@ def _judged_sentence(s: dict) -> str:
         return ""
     text, n, written = texts["text"], texts["deciding"], texts["written"]
     first = f"its first {text}" if n == 1 else f"its first {n} {text}'s"
-    return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task); it writes {written} "
-            f"{text}'s, a demonstration file's length, and the letters table counts every letter.")
+    return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task): it runs for "
+            f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a text more, and "
+            f"the letters table counts {'its' if n == 1 else 'their'} letters.")
 
 
 def report_markdown(s: dict) -> str:

@@ -106,8 +106,8 @@ MAX_FORCE_N = 3.0
 def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
                   dt_s: float = 1e-3, deciding_letters: int | None = None) -> dict:
     """The whole verdict on a writing run: every letter (in order) and the force. `deciding_letters`: only the first
-    so many letters decide success (the paper's ABC task is one ABC, where a trial runs a file of three); every
-    letter is still judged and counted in letters_ok, and the force is judged over the whole run."""
+    so many letters decide success and count in letters_ok (the paper's ABC task is one ABC, where the templates
+    are a file's three); the others are judged too, in `letters`, and the force over the whole run."""
     from .ink import INK_FORCE_N  # noqa: PLC0415
 
     if deciding_letters is not None and not 1 <= deciding_letters <= len(letters):
@@ -129,6 +129,5 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
         reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
             "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in every],
-            "letters_ok": sum(j.success for j in every), "letters_total": len(every),
-            "deciding_letters": len(judged),
+            "letters_ok": sum(j.success for j in judged), "letters_total": len(judged),
             "deciding_stop_tick": max((j.stop_tick for j in judged if j.stop_tick is not None), default=None)}
