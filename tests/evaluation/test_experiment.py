@@ -355,6 +355,9 @@ def test_write_b_quick_evaluates_10_trials_a_height_and_the_longer_experiments_3
     trials = {name: preset_of(EXPERIMENTS[name], "quick")[0].trials for name in EXPERIMENTS}
     assert trials == {"write-b": 10, "write-abc": 3, "write-xyz": 3, "wipe": 3} and PRESETS["quick"].trials == 3
     assert preset_of(EXPERIMENTS["write-b"], "standard")[0] == PRESETS["standard"]
+    budgets = {name: preset_of(EXPERIMENTS[name], "standard")[0].train_budget_s for name in EXPERIMENTS}
+    assert budgets == {"write-b": 300.0, "write-abc": 210.0, "write-xyz": 300.0, "wipe": 300.0}
+    assert preset_of(EXPERIMENTS["write-abc"], "paper")[0] == PRESETS["paper"]
     assert preset_of(EXPERIMENTS["write-b"], TINY) == (TINY, "custom")
     with pytest.raises(ExperimentError, match="unknown preset 'fast'"):
         preset_of(EXPERIMENTS["write-b"], "fast")

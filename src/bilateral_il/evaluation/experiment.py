@@ -154,6 +154,9 @@ class Experiment:
     quick_trials: int | None = None
     """Trials per condition at the quick preset in place of its 3 (None: 3): write-b's 12 s episodes afford the 10
     a condition that issue 6 asks of a success rate within the preset's 15 minutes; wiping's and ABC's do not."""
+    standard_budget_s: float | None = None
+    """Training seconds per layer at the standard preset in place of its 300 (None: 300): write-abc trains 20 layers
+    there, which at 210 s each take 35 min on 2 processes, so that the preset keeps to its hour."""
     judged_texts: int | None = None
     """The texts at the start of a trial that it runs for and that decide its success (None: a whole demonstration
     file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three."""
@@ -197,7 +200,8 @@ RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE, quick_trials=10),
-    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, judged_texts=1),
+    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, standard_budget_s=210.0,
+                            judged_texts=1),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
     "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
 }
@@ -614,7 +618,8 @@ def _big(job: _TrainJob, part: str | None, seed: int, preset: Preset) -> bool:
 
 
 def preset_of(experiment: Experiment, preset_name: str | Preset) -> tuple[Preset, str]:
-    """The preset by name, with the experiment's own quick trials (a Preset passed in: as it is, named "custom")."""
+    """The preset by name, with the experiment's own quick trials and standard budget (a Preset passed in: as it
+    is, named "custom")."""
     if isinstance(preset_name, Preset):
         return preset_name, "custom"
     if preset_name not in PRESETS:
@@ -622,6 +627,8 @@ def preset_of(experiment: Experiment, preset_name: str | Preset) -> tuple[Preset
     preset = PRESETS[preset_name]
     if preset_name == "quick" and experiment.quick_trials:
         preset = replace(preset, trials=experiment.quick_trials)
+    if preset_name == "standard" and experiment.standard_budget_s:
+        preset = replace(preset, train_budget_s=experiment.standard_budget_s)
     return preset, preset_name
 
 
