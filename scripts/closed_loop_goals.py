@@ -26,8 +26,8 @@ AT_STEPS = slice(TICKS_PER_STEP - 1, None, TICKS_PER_STEP)  # a 1 kHz column at 
 
 def worst_hausdorff_mm(verdict: dict) -> float:
     """A writing verdict's largest letter Hausdorff; a letter without ink has none (None) and counts as missing."""
-    return max((letter["hausdorff_mm"] for letter in verdict["letters"] if letter["hausdorff_mm"] is not None),
-               default=np.nan)
+    return max((letter["hausdorff_mm"] for letter in verdict["letters"]
+                if letter["hausdorff_mm"] is not None and letter.get("deciding", True)), default=np.nan)
 
 
 def column(table, name: str) -> np.ndarray:

@@ -36,11 +36,11 @@ def main() -> None:
             strokes = [np.asarray(s) for s in json.loads(table.schema.metadata[b"strokes_m"])]
             task = trial_task(task_info, meta["condition"])
             force = column(table, "normal_force_n").reshape(-1)
-            verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes)
+            verdicts = [judge(task, {"tip_pos_m": tip, "normal_force_n": force}, strokes, info.get("judged_texts"))
                         for tip in (column(table, "tip_pos_m"), forward(column(table, "action")[:, 0::3]))]
             worst = [worst_hausdorff_mm(v) for v in verdicts]
-            size = [np.median([r for letter in v["letters"] for r in letter["length_ratios"] if r is not None]
-                              or [np.nan]) for v in verdicts]
+            size = [np.median([r for letter in v["letters"] if letter.get("deciding", True)
+                               for r in letter["length_ratios"] if r is not None] or [np.nan]) for v in verdicts]
             rows.setdefault(meta["condition"]["paper_height_mm"], []).append([v["success"] for v in verdicts] + worst
                                                                             + size)
         print(eval_dir)

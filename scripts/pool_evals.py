@@ -38,7 +38,7 @@ def main() -> None:
             counts = per.setdefault(condition(e), [0, 0, 0, 0])  # trials passed, trials, letters passed, letters
             counts[0] += bool(e["success"])
             counts[1] += 1
-            letters = (e.get("judge") or {}).get("letters", [])
+            letters = [x for x in (e.get("judge") or {}).get("letters", []) if x.get("deciding", True)]
             counts[2] += sum(bool(x["success"]) for x in letters)
             counts[3] += len(letters)
             hausdorff += [x["hausdorff_mm"] for x in letters if x.get("hausdorff_mm") is not None]  # None: no ink

@@ -105,7 +105,7 @@ def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_heig
 
 
 def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(demo):
-    from bilateral_il.evaluation.evaluate import JUDGED_TAIL_TEXTS, trial
+    from bilateral_il.evaluation.evaluate import TRIAL_MARGIN_TEXTS, trial
     info = {"kind": "write", "text": "L", "repetitions": 2, "duration_s": 2.0}
     lengths = {}
     for judged in (None, 1):
@@ -113,4 +113,15 @@ def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(d
                                          np.random.default_rng(0), preset("sim"), judged_texts=judged)
         lengths[judged] = len(arrays["tip_pos_m"])
         assert verdict["letters_total"] == (2 if judged is None else 1)
-    assert lengths == {None: 2000, 1: round(2000 * (1 + JUDGED_TAIL_TEXTS) / 2)}
+    assert lengths == {None: 2000, 1: round(2000 * (1 + TRIAL_MARGIN_TEXTS) / 2)}
+
+
+def test_the_figure_of_a_judged_trial_keeps_the_deciding_letters_ink_and_templates():
+    from bilateral_il.evaluation.evaluate import _deciding_part
+    arrays = {"tip_pos_m": np.zeros((100, 3)), "normal_force_n": np.zeros(100)}
+    strokes = [np.zeros((2, 2))] * 5
+    verdict = {"deciding_stop_tick": 40, "letters": [{"expected_segments": 3, "deciding": True},
+                                                     {"expected_segments": 2, "deciding": False}]}
+    part, kept = _deciding_part(arrays, strokes, verdict)
+    assert {k: len(v) for k, v in part.items()} == {"tip_pos_m": 40, "normal_force_n": 40} and len(kept) == 3
+    assert len(_deciding_part(arrays, strokes, verdict | {"deciding_stop_tick": None})[0]["tip_pos_m"]) == 100

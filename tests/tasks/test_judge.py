@@ -133,3 +133,13 @@ def test_only_the_deciding_letters_decide_success():
     assert not judge_writing(uvw, fn, letters, deciding_letters=4)["success"]
     with pytest.raises(ValueError, match="deciding_letters 5"):
         judge_writing(uvw, fn, letters, deciding_letters=5)
+
+
+def test_a_deciding_letter_short_of_a_stroke_fails_though_a_later_text_is_whole():
+    from bilateral_il.tasks import judge_writing
+    letters = writing_letters("AB", 2, OperatorStyle())
+    written = [("A", letters[0][1]), ("B", letters[1][1][:2])] + letters[2:]  # the first B without its lower bump
+    uvw, fn = _ink_from_template(written)
+    verdict = judge_writing(uvw, fn, letters, deciding_letters=2)
+    assert not verdict["success"] and verdict["reasons"][0].startswith("letter 2 (B)")
+    assert [letter["deciding"] for letter in verdict["letters"]] == [True, True, False, False]

@@ -107,7 +107,7 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
     return out
 
 
-JUDGED_TAIL_TEXTS = 0.5
+TRIAL_MARGIN_TEXTS = 0.5
 """A trial judged on its first texts runs for their share of the demonstrations' length and half a text more: the
 demonstrations' first ABC ends at 31-32 % of their file, so a policy up to about 10 s late is judged on all of it."""
 
@@ -120,7 +120,7 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     operator, strokes = make_operator(task, np.zeros(3))
     q0 = inverse(operator.start_position_m)
     duration_s = info["duration_s"] if judged_texts is None else \
-        info["duration_s"] * min(1.0, (judged_texts + JUDGED_TAIL_TEXTS) / task.repetitions)
+        info["duration_s"] * min(1.0, (judged_texts + TRIAL_MARGIN_TEXTS) / task.repetitions)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, duration_s, Perturbation.sample(rng), rng,
                                     interpolate, horizontal_lag_ms)
     verdict = judge(task, arrays, strokes, judged_texts)
@@ -130,10 +130,10 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     return task, arrays, strokes, reason, verdict
 
 
-def _deciding_part(task: Task, arrays: dict, strokes: list[np.ndarray], judged_texts: int, verdict: dict):
+def _deciding_part(arrays: dict, strokes: list[np.ndarray], verdict: dict):
     """A trial's ink up to where its deciding letters' last pen-down segment ends, and their template strokes."""
-    n_strokes = sum(len(s) for _, s in letters_of(task, strokes)[:judged_texts * len(task.text)])
-    stop = verdict.get("deciding_stop_tick") or len(arrays["tip_pos_m"])
+    n_strokes = sum(letter["expected_segments"] for letter in verdict["letters"] if letter["deciding"])
+    stop = verdict["deciding_stop_tick"] or len(arrays["tip_pos_m"])
     return {k: v[:stop] for k, v in arrays.items()}, strokes[:n_strokes]
 
 
@@ -158,7 +158,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
     paper's selection for its hierarchies), the lower layer then at its last epoch. `judged_texts`: a writing
-    trial writes and is judged on its first so many texts (the paper's ABC task: 1; JUDGED_TAIL_TEXTS); None: all."""
+    trial writes and is judged on its first so many texts (the paper's ABC task: 1; TRIAL_MARGIN_TEXTS); None: all."""
     info = run_task(run) | (task or {})
     if judged_texts is not None:
         reps = info.get("repetitions") or 1
@@ -190,7 +190,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         name = f"{condition_key(cond)}-trial{k:02d}" + ("" if ckpt is None else f"-epoch{ckpt}")
         _write_trace(out / "episodes" / f"{name}.parquet", arrays, strokes, {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
         if judged_texts is not None:  # the figure shows what was judged: the deciding letters' ink and templates
-            arrays, strokes = _deciding_part(task, arrays, strokes, judged_texts, verdict)
+            arrays, strokes = _deciding_part(arrays, strokes, verdict)
         traces.setdefault(condition_key(cond), []).append((task, arrays, strokes, success))
         bar.set_postfix(success=f"{successes}/{i + 1}")
     per_condition = {}

@@ -390,6 +390,8 @@ class _TrainJob:
     tune_dir: Path | None
     base: Path
     reused: bool = False
+    judged_texts: int | None = None
+    """The texts at the start of a trial that it runs for and that decide it (None: the whole file's)."""
 
     def shares_lower(self) -> bool:
         """Reuses the lower layer of `base` (so trains after it): a recipe that changes only the upper layer."""
@@ -483,7 +485,7 @@ def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = Fa
             if chosen.upper_candidates > 1:
                 lower_ckpt = None if preset.selection > 1 else _tested_checkpoints(run, preset, False)[1][0]
                 select_upper(run, episodes(data), m.model, m.scheme, settings, chosen.upper_candidates, gains, seed,
-                             SELECTION_TRIALS, str(data), lower_ckpt, progress)
+                             SELECTION_TRIALS, str(data), lower_ckpt, progress, job.judged_texts)
             else:
                 train_run(run, episodes(data), m.model, m.scheme, settings, seed, str(data), progress=progress,
                           layer="upper")
@@ -504,10 +506,10 @@ def _list_members(job: _TrainJob, settings: dict, seed: int) -> None:
 
 
 def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int, gains, out: Path,
-              trajectories: dict | None = None, progress: bool = False, judged_texts: int | None = None) -> dict:
+              trajectories: dict | None = None, progress: bool = False) -> dict:
     """Evaluate (or read back) one trained job at every condition into out/eval/<key>: what results.json keeps of
-    it beside its training. `trajectories` (write-xyz): a direct-teaching trajectory per height drives the lower
-    layer. `judged_texts`: Experiment.judged_texts; an evaluation judged otherwise is run again."""
+    it beside its training (an evaluation judged on other texts than the job's is run again). `trajectories`
+    (write-xyz): a direct-teaching trajectory per height drives the lower layer."""
     run, eval_dir = job.run, out / "eval" / job.key
     run_time = recipe(job.recipe_name).run_time(job.method.model)
     # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
@@ -516,9 +518,9 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
     selected, ckpts = _tested_checkpoints(run, preset, on_upper)
     if trajectories is None:
-        info = _evaluated(eval_dir, judged_texts) or \
+        info = _evaluated(eval_dir, job.judged_texts) or \
             evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts, progress=progress,
-                     checkpoints_of="upper" if on_upper else "lower", judged_texts=judged_texts, **run_time)
+                     checkpoints_of="upper" if on_upper else "lower", judged_texts=job.judged_texts, **run_time)
         per_condition = info["per_condition"]
     else:
         per_condition = {}
@@ -753,6 +755,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     if name == "write-xyz":
         trajectories = _direct_teaching(out / "direct-teaching", trained + held_out, 1, seed, gains, progress)
 
+    texts_per_file, judged_texts = _judged_texts(experiment, preset)
     plans = []
     for recipe_name, m, key_ in jobs:
         chosen = recipe(recipe_name)
@@ -764,12 +767,13 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
         plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen),
                                lower_demonstrations(chosen), out / "tune" / key_ if tune else None,
-                               out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None))
+                               out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None,
+                               judged_texts=judged_texts))
     evaluated = None
     if workers > 1 and sum(len(job.parts(seed)) for job in plans) > 1:
         stage(f"train and eval on {workers} processes")
         evaluation = partial(_evaluate, preset=preset, conditions=conditions, seed=seed, gains=gains, out=out,
-                             trajectories=trajectories, judged_texts=experiment.judged_texts)
+                             trajectories=trajectories)
         trained_settings, evaluated = _train_on_processes(plans, workers, preset, seed, gains, progress, evaluation,
                                                           on_task=record)
         for _ in plans[1:] + plans:  # the other training and evaluation stages ran in this one: no times of their own
@@ -785,8 +789,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         evaluated = {}
         for job in plans:
             stage(f"eval {job.key}")
-            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress,
-                                           experiment.judged_texts)
+            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress)
     for job in plans:
         results[job.key].update(evaluated[job.key])
 
@@ -798,9 +801,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
-               "judged_texts": None if experiment.judged_texts is None else  # of the texts a trial writes
-               {"text": experiment.text, "deciding": experiment.judged_texts,
-                "written": experiment.tasks(preset, trained)[0].repetitions},
+               "judged_texts": None if judged_texts is None else  # of the texts a file holds
+               {"text": experiment.text, "deciding": judged_texts, "written": texts_per_file},
                "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
     if "data" in collected and "data" not in datasets:  # the PE figure's: the paper recipe's demonstrations
@@ -860,6 +862,14 @@ def _letter_rates(eval_dir: Path) -> dict:
                 c[0] += ok
                 c[1] += total
     return {k: ok / total for k, (ok, total) in counts.items()}
+
+
+def _judged_texts(experiment: Experiment, preset: Preset) -> tuple[int, int | None]:
+    """The texts (or wipes) a demonstration file holds, and the experiment's judged texts at this preset: None where
+    the file holds no more (its first texts are the whole file)."""
+    per_file = experiment.tasks(preset, TRAINED[experiment.kind])[0].repetitions
+    judged = experiment.judged_texts
+    return per_file, judged if judged is not None and judged < per_file else None
 
 
 def _evaluated(eval_dir: Path, judged_texts: int | None = None) -> dict | None:
@@ -1002,13 +1012,14 @@ def report_markdown(s: dict) -> str:
              f"trial{'' if trials == 1 else 's'} per condition at each selected checkpoint, at most "
              f"{s['preset_settings']['selection']}: the epochs in the last column)." + _judged_sentence(s), "",
              "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) +
-             " | checkpoints | the paper's verdict |",
+             " | checkpoints | verdict (the paper's rule) |",
              "|---|" + "---|" * (len(cols) + 2)]
     for key, r in s["methods"].items():
         lines.append(f"| {_label(key)} | " + " | ".join(_pct(r["success_rate"].get(c)) for c in cols) +
                      f" | {', '.join(map(str, r['checkpoints']))} | {r.get('paper_verdict', '')} |")
-    lines += ["", "The paper's verdict (its tables' last row): success when one checkpoint succeeds at every "
-              "condition, partial success when one does at some, failure when none does."]
+    lines += ["", "Verdict, the paper's rule (its tables' last row): success when one checkpoint succeeds at every "
+              "condition, partial success when one does at some, failure when none does; a checkpoint succeeds at a "
+              "condition when one of its trials there does."]
     if any(_label(key) != key for key in s["methods"]):
         lines += ["", f"R: the recipe found in closed loop (docs/closed-loop.md), `{FOUND_RECIPE}`; "
                   "results.json's keys spell it out."]

@@ -35,29 +35,30 @@ class SelectionError(ValueError):
 
 
 def _score(cand: Path, conditions: list[dict], trials: int, seed: int, gains: Gains, lower_checkpoint: int | None,
-           progress: bool) -> dict:
+           progress: bool, judged_texts: int | None = None) -> dict:
     path = cand / "select" / "score.json"
-    if path.exists():
+    if path.exists() and json.loads(path.read_text()).get("judged_texts") == judged_texts:
         return json.loads(path.read_text())
     t0 = time.perf_counter()
     info = evaluate(cand, conditions, trials, seed + SELECTION_SEED_OFFSET, cand / "select", gains, [lower_checkpoint],
-                    progress=progress)
+                    progress=progress, judged_texts=judged_texts)
     rows = info["per_episode"]
     score = {"successes": sum(e["success"] for e in rows), "trials": len(rows),
              "letters_ok": sum(e["judge"].get("letters_ok", 0) for e in rows),
              "letters_total": sum(e["judge"].get("letters_total", 0) for e in rows),
-             "rollout_seconds": time.perf_counter() - t0}
+             "rollout_seconds": time.perf_counter() - t0, "judged_texts": judged_texts}
     write_json(path, score)
     return score
 
 
 def select_upper(run: Path, episodes, model: str, scheme: str, settings: dict, candidates: int, gains: Gains,
                  seed: int = 0, trials: int = 3, data_source: str = "", lower_checkpoint: int | None = None,
-                 progress: bool = True) -> dict:
+                 progress: bool = True, judged_texts: int | None = None) -> dict:
     """RUN must hold a trained lower layer. Trains upper layers at seeds seed … seed + candidates − 1 (with
     `settings`, as `train_run` reads them) into RUN/candidates, scores each by `trials` perturbed rollouts per
-    trained condition with the lower layer at `lower_checkpoint` (None: its last epoch; the evaluation's choice),
-    copies the best into RUN/upper and returns what RUN/selection.json holds."""
+    trained condition with the lower layer at `lower_checkpoint` (None: its last epoch; the evaluation's choice)
+    judged as the evaluation judges (`judged_texts`, see `evaluate`), copies the best into RUN/upper and returns
+    what RUN/selection.json holds."""
     run = Path(run)
     log_path = run / "selection.json"
     if log_path.exists():
@@ -76,7 +77,7 @@ def select_upper(run: Path, episodes, model: str, scheme: str, settings: dict, c
         conditions = run_task(cand)["trained_conditions"]
         train_s = json.loads((cand / "upper" / "metrics.json").read_text())["train_seconds"]
         scored.append({"seed": s, "train_seconds": train_s} | _score(cand, conditions, trials, seed, gains, lower_checkpoint,
-                                                                            progress))
+                                                                            progress, judged_texts))
     best = max(scored, key=lambda c: (c["successes"], c["letters_ok"], -c["seed"]))
     tmp = run / "upper.selecting"
     if tmp.exists():

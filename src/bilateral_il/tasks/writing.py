@@ -113,14 +113,14 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     if deciding_letters is not None and not 1 <= deciding_letters <= len(letters):
         raise ValueError(f"deciding_letters {deciding_letters}: expected 1 to the {len(letters)} letters of the run")
     every = judge_letters(ink_uvw, normal_force_n, letters, dt_s)
-    judged = every[:deciding_letters]
+    deciding = every[:deciding_letters]
     normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
     down = normal_force_n > INK_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
-    reasons = [f"letter {j.index + 1} ({j.letter}): {r}" for j in judged for r in j.reasons]
+    reasons = [f"letter {j.index + 1} ({j.letter}): {r}" for j in deciding for r in j.reasons]
     if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
         reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
-    offsets = np.array([j.offset_mm for j in judged if j.segments], float)
+    offsets = np.array([j.offset_mm for j in deciding if j.segments], float)
     if len(offsets) > 1:
         spread = float(np.max(np.linalg.norm(offsets[:, None] - offsets[None], axis=2)))
         if spread > PLACE_TOLERANCE_MM:
@@ -128,6 +128,7 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     if normal_force_n.max() >= MAX_FORCE_N:
         reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
-            "max_force_n": float(normal_force_n.max()), "letters": [j.to_dict() for j in every],
-            "letters_ok": sum(j.success for j in judged), "letters_total": len(judged),
-            "deciding_stop_tick": max((j.stop_tick for j in judged if j.stop_tick is not None), default=None)}
+            "max_force_n": float(normal_force_n.max()),
+            "letters": [j.to_dict() | {"deciding": i < len(deciding)} for i, j in enumerate(every)],
+            "letters_ok": sum(j.success for j in deciding), "letters_total": len(deciding),
+            "deciding_stop_tick": max((j.stop_tick for j in deciding if j.stop_tick is not None), default=None)}
