@@ -37,8 +37,9 @@ class SelectionError(ValueError):
 def _score(cand: Path, conditions: list[dict], trials: int, seed: int, gains: Gains, lower_checkpoint: int | None,
            progress: bool, judged_texts: int | None = None) -> dict:
     path = cand / "select" / "score.json"
-    if path.exists() and json.loads(path.read_text()).get("judged_texts") == judged_texts:
-        return json.loads(path.read_text())
+    cached = json.loads(path.read_text()) if path.exists() else None
+    if cached is not None and cached.get("judged_texts") == judged_texts:
+        return cached
     t0 = time.perf_counter()
     info = evaluate(cand, conditions, trials, seed + SELECTION_SEED_OFFSET, cand / "select", gains, [lower_checkpoint],
                     progress=progress, judged_texts=judged_texts)
