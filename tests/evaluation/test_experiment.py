@@ -356,7 +356,7 @@ def test_write_b_quick_evaluates_10_trials_a_height_and_the_longer_experiments_3
     assert trials == {"write-b": 10, "write-abc": 3, "write-xyz": 3, "wipe": 3} and PRESETS["quick"].trials == 3
     assert preset_of(EXPERIMENTS["write-b"], "standard")[0] == PRESETS["standard"]
     budgets = {name: preset_of(EXPERIMENTS[name], "standard")[0].train_budget_s for name in EXPERIMENTS}
-    assert budgets == {"write-b": 300.0, "write-abc": 210.0, "write-xyz": 300.0, "wipe": 300.0}
+    assert budgets == {"write-b": 300.0, "write-abc": 180.0, "write-xyz": 300.0, "wipe": 300.0}
     assert preset_of(EXPERIMENTS["write-abc"], "paper")[0] == PRESETS["paper"]
     assert preset_of(EXPERIMENTS["write-b"], TINY) == (TINY, "custom")
     with pytest.raises(ExperimentError, match="unknown preset 'fast'"):
@@ -475,6 +475,31 @@ def test_a_lower_layer_on_more_demonstrations_and_a_paper_sized_flat_model_are_b
     flat = _TrainJob("mtrnn-f2l", "paper", mtrnn, Path("run"), {}, Path("data"), Path("data"), None, Path("run"))
     assert _big(flat, None, 0, paper) and not _big(flat, None, 0, PRESETS["standard"])  # the paper's sizes, not half
     assert not _big(flat, "eval", 0, paper)
+
+
+def test_a_free_process_trains_before_it_evaluates_and_runs_one_big_task_at_a_time():
+    from bilateral_il.evaluation.experiment import _to_start, _TrainJob
+
+    experiment, paper = EXPERIMENTS["write-abc"], PRESETS["paper"]
+    prop1 = experiment.methods("core")[0]
+    settings = recipe_settings(prop1, experiment, paper, recipe("lower-x4+lower-ens2+upper-ens4"))
+    x4 = _TrainJob("prop1-f2fl+R", "lower-x4+lower-ens2+upper-ens4", prop1, Path("run-r"), settings, Path("data"),
+                   Path("data-x4"), None, Path("run"))
+    lstm = next(m for m in experiment.methods("all") if m.key == "lstm-f2fl")
+    flat = _TrainJob("lstm-f2fl", "paper", lstm, Path("run-lstm"), {}, Path("data"), Path("data"), None,
+                     Path("run-lstm"))
+    floor = _TrainJob("prop1-f2fl+R+floor", "lower-x4+lower-ens2+upper-ens4", prop1, Path("run-r"), settings,
+                      Path("data"), Path("data-x4"), None, Path("run"))
+    after = {"prop1-f2fl+R": None, "lstm-f2fl": None, "prop1-f2fl+R+floor": "prop1-f2fl+R"}
+    lower, lower1, upper = (x4, "lower"), (x4, "lower-seed1"), (x4, "upper")
+    waiting = [(floor, None), lower1, upper, (flat, "eval")]
+    # the evaluation waits behind a training task; the floor's row waits for its run
+    assert _to_start(waiting, [lower], after, {}, 2, 0, paper) == [upper]
+    # with no training task to start (the other big lower layer waits for the one running) the evaluation goes
+    assert _to_start([lower1, (flat, "eval")], [lower], after, {}, 2, 0, paper) == [(flat, "eval")]
+    trained = {"prop1-f2fl+R": {}}  # once its run is trained the floor's row starts, the evaluation beside it
+    assert _to_start([(floor, None), (flat, "eval")], [], after, trained, 2, 0, paper) == [(floor, None), (flat, "eval")]
+    assert _to_start(waiting, [lower, upper], after, {}, 2, 0, paper) == []  # no free process
 
 
 def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):

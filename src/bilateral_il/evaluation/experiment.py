@@ -156,7 +156,8 @@ class Experiment:
     a condition that issue 6 asks of a success rate within the preset's 15 minutes; wiping's and ABC's do not."""
     standard_budget_s: float | None = None
     """Training seconds per layer at the standard preset in place of its 300 (None: 300): write-abc trains 20 layers
-    there, which at 210 s each take 35 min on 2 processes, so that the preset keeps to its hour."""
+    and evaluates 10 methods there (~41 min of one process), so its layers get 180 s each (31 min on 2 processes)
+    to keep the preset to its hour."""
     judged_texts: int | None = None
     """The texts at the start of a trial that it runs for and that decide its success (None: a whole demonstration
     file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three."""
@@ -200,7 +201,7 @@ RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE, quick_trials=10),
-    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, standard_budget_s=210.0,
+    "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, standard_budget_s=180.0,
                             judged_texts=1),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
     "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
@@ -564,11 +565,12 @@ def _after(plans: list[_TrainJob]) -> dict:
 def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, seed: int, gains, progress: bool,
                         evaluation, on_task=None) -> tuple[dict, dict]:
     """Train the jobs on `workers` processes, a hierarchy's layers each on its own (`_TrainJob.parts`), each job
-    once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained, in the process
-    its last part freed. Returns each job's settings and its evaluation, by key; `on_task()` after each task."""
+    once the job it waits for is done, and evaluate each (`evaluation(job)`) once it is trained (`_to_start` says
+    what a free process takes). Returns each job's settings and its evaluation, by key; `on_task()` after each
+    task."""
     after = _after(plans)
     # the big tasks first (they run one at a time, so their chain is the longest), then the jobs with the most
-    # layers, a hierarchy's lower layer before its upper ones, so that the last to finish is short
+    # layers, a hierarchy's lower layer before its upper ones
     waiting = sorted([(job, part) for job in sorted(plans, key=lambda j: -j.layers()) for part in job.parts(seed)],
                      key=lambda w: not _big(*w, seed, preset))
     parts_left = Counter(job.key for job, _ in waiting)
@@ -578,13 +580,13 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
     with bar, ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                   initializer=_worker_init) as pool:
         while waiting or running:
-            big = any(_big(j, p, seed, preset) for j, p in running.values())
-            for job, part in [w for w in waiting if after[w[0].key] is None or after[w[0].key] in trained]:
-                if len(running) >= workers or (big and _big(job, part, seed, preset)):
-                    continue  # a task waits for a free process, a big one also until no other big one runs
+            for job, part in _to_start(waiting, list(running.values()), after, trained, workers, seed, preset):
                 waiting.remove((job, part))
-                running[pool.submit(_released, _train, job, preset, seed, gains, part=part)] = job, part
-                big = big or _big(job, part, seed, preset)
+                if part == "eval":
+                    future = pool.submit(_released, evaluation, job)
+                else:
+                    future = pool.submit(_released, _train, job, preset, seed, gains, part=part)
+                running[future] = job, part
             finished, _ = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in finished:
                 job, part = running.pop(future)  # a task's error propagates from result(), after the running ones
@@ -600,11 +602,32 @@ def _train_on_processes(plans: list[_TrainJob], workers: int, preset: Preset, se
                     if part is not None:
                         _list_members(job, settings, seed)
                     trained[job.key] = settings
-                    running[pool.submit(_released, evaluation, job)] = job, "eval"
+                    waiting.append((job, "eval"))
             busy = [j.key.split("+")[0] + ("+…" if "+" in j.key else "") + (f" {p}" if p else "")
                     for f, (j, p) in running.items() if f.running()]
-            bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)  # the pool marks one queued job running
+            bar.set_postfix_str(", ".join(busy[:workers]), refresh=True)
     return trained, evaluated
+
+
+def _to_start(waiting: list[tuple[_TrainJob, str | None]], running: list[tuple[_TrainJob, str | None]], after: dict,
+              trained: dict, workers: int, seed: int, preset: Preset) -> list[tuple[_TrainJob, str | None]]:
+    """The waiting tasks (a job and its part, "eval" its evaluation) that the free processes take now, in order:
+    the training tasks whose job's wait is over, a big one only while no other big one runs, and only then the
+    evaluations. Training first makes the last tasks evaluations, which the processes share, and not one layer
+    then its evaluation on one process while the other has nothing left (write-abc standard lost 4.8 min so)."""
+    free = workers - len(running)
+    big = any(_big(j, p, seed, preset) for j, p in running)
+    chosen = []
+    for job, part in [w for w in waiting if w[1] != "eval"] + [w for w in waiting if w[1] == "eval"]:
+        if len(chosen) == free:
+            break
+        if part != "eval" and after[job.key] is not None and after[job.key] not in trained:
+            continue
+        if big and _big(job, part, seed, preset):
+            continue  # a big one waits until no other big one runs
+        chosen.append((job, part))
+        big = big or _big(job, part, seed, preset)
+    return chosen
 
 
 def _big(job: _TrainJob, part: str | None, seed: int, preset: Preset) -> bool:
