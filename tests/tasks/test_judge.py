@@ -135,6 +135,23 @@ def test_only_the_deciding_letters_decide_success():
         judge_writing(uvw, fn, letters, deciding_letters=5)
 
 
+def test_the_force_after_the_deciding_letters_does_not_decide():
+    from bilateral_il.tasks import judge_writing
+    letters = writing_letters("AB", 2, OperatorStyle())
+    uvw, fn = _ink_from_template(letters)
+    fn = np.asarray(fn, float).copy()
+    first_text = judge_writing(uvw, fn, letters, deciding_letters=2)
+    stop = first_text["deciding_stop_tick"]
+    assert first_text["success"] and stop < len(fn)
+    fn[stop + (len(fn) - stop) // 2] = 5.0  # a crash into the paper during the second text
+    assert judge_writing(uvw, fn, letters, deciding_letters=2)["success"]
+    whole = judge_writing(uvw, fn, letters)
+    assert not whole["success"] and any(r.startswith("peak force 5.00 N") for r in whole["reasons"])
+    fn[stop - 1] = 5.0  # within the first text's last stroke: it decides
+    late = judge_writing(uvw, fn, letters, deciding_letters=2)
+    assert not late["success"] and late["max_force_n"] == 5.0
+
+
 def test_a_deciding_letter_short_of_a_stroke_fails_though_a_later_text_is_whole():
     from bilateral_il.tasks import judge_writing
     letters = writing_letters("AB", 2, OperatorStyle())

@@ -107,13 +107,18 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
                   dt_s: float = 1e-3, deciding_letters: int | None = None) -> dict:
     """The whole verdict on a writing run: every letter (in order) and the force. `deciding_letters`: only the first
     so many letters decide success and count in letters_ok (the paper's ABC task is one ABC, where the templates
-    are a file's three); the others are judged too, in `letters`, and the force over the whole run."""
+    are a file's three); the others are judged too, in `letters`. The force is judged up to the end of the deciding
+    letters' last pen-down segment (the whole run without deciding letters, or when none was written): what a
+    trial writes after its task does not decide it."""
     from .ink import INK_FORCE_N  # noqa: PLC0415
 
     if deciding_letters is not None and not 1 <= deciding_letters <= len(letters):
         raise ValueError(f"deciding_letters {deciding_letters}: expected 1 to the {len(letters)} letters of the run")
     every = judge_letters(ink_uvw, normal_force_n, letters, dt_s)
     deciding = every[:deciding_letters]
+    stop = max((j.stop_tick for j in deciding if j.stop_tick is not None), default=None)
+    if deciding_letters is not None and stop is not None:
+        normal_force_n = normal_force_n[:stop]
     normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
     down = normal_force_n > INK_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
@@ -131,4 +136,4 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
             "max_force_n": float(normal_force_n.max()),
             "letters": [j.to_dict() | {"deciding": i < len(deciding)} for i, j in enumerate(every)],
             "letters_ok": sum(j.success for j in deciding), "letters_total": len(deciding),
-            "deciding_stop_tick": max((j.stop_tick for j in deciding if j.stop_tick is not None), default=None)}
+            "deciding_stop_tick": stop}
