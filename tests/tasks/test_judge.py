@@ -117,6 +117,35 @@ def test_wiping_judge_coverage_and_contact():
     assert not far["success"] and "erased" in far["reasons"][0]
 
 
+def test_only_the_first_wipes_directions_decide_a_wipe_judged_on_its_first_wipe():
+    from bilateral_il.tasks import judge_wiping
+    from bilateral_il.tasks.wiping import contact_spans
+    lines = [np.stack([np.linspace(-0.02, 0.02, 500) * np.cos(a), np.linspace(-0.02, 0.02, 500) * np.sin(a)], 1)
+             for a in np.deg2rad([0.0, 90.0, 45.0])]
+    strokes = lines * 2  # a file of two wipes of three directions
+    lift = np.zeros((1000, 2))  # 1 s lifted between directions: a deliberate lift
+    uv, fn = [], []
+    for k, line in enumerate(strokes):
+        wipe = np.concatenate([line, line[::-1]] * 2)
+        force = np.full(len(wipe), 1.0)
+        if k >= 3:
+            force[500:800] = 0.0  # the second wipe: a 300 ms loss of contact in each direction
+        uv += [wipe, lift + wipe[-1]]
+        fn += [force, np.zeros(len(lift))]
+    uv, fn = np.concatenate(uv), np.concatenate(fn)
+    assert len(contact_spans(fn > 0.2)) == 6
+    whole = judge_wiping(uv, fn, strokes)
+    assert not whole["success"] and "contact" in whole["reasons"][-1] and whole["deciding_stop_tick"] is None
+    first = judge_wiping(uv, fn, strokes, deciding_directions=3)
+    assert first["success"] and len(first["coverage"]) == 3 and first["contact_ratio"] == 1.0
+    assert first["deciding_stop_tick"] == 3 * 2000 + 2 * 1000
+    fn[3000:5000] = 0.0  # the second direction never pressed: the third span is the second wipe's first direction
+    late = judge_wiping(uv, fn, strokes, deciding_directions=3)
+    assert not late["success"] and late["deciding_stop_tick"] == 3 * 3000 + 2000
+    with pytest.raises(ValueError, match="deciding_directions 7"):
+        judge_wiping(uv, fn, strokes, deciding_directions=7)
+
+
 def test_only_the_deciding_letters_decide_success():
     from bilateral_il.tasks import judge_writing
     letters = writing_letters("AB", 2, OperatorStyle())  # A B A B: two texts of two letters

@@ -15,7 +15,7 @@ from tqdm import tqdm
 from ..control import Gains
 from ..io import atomic_path, write_json
 from ..operator import OperatorStyle, Task, make_operator
-from ..operator.plan import writing_letters
+from ..operator.plan import WIPE_DIRECTIONS_DEG, writing_letters
 from ..runtime.autonomous import Perturbation, run_autonomous
 from ..runtime.policy import Policy, PolicyError
 from ..sim import forward, inverse
@@ -55,12 +55,13 @@ def letters_of(task: Task, strokes: list[np.ndarray]) -> list[tuple[str, list[np
 
 def judge(task: Task, arrays: dict, strokes: list[np.ndarray], judged_texts: int | None = None) -> dict:
     """Against these template strokes: the nominal ones for a learned policy, a demonstration's own for its replay.
-    `judged_texts` (writing): the texts at the start of the run that decide success (None: all it writes)."""
+    `judged_texts`: the texts (wipes) at the start of the run that decide success (None: all it writes or wipes)."""
     uvw = task.frame.to_surface(arrays["tip_pos_m"])
     if task.kind == "write":
         deciding = None if judged_texts is None else judged_texts * len(task.text)
         return judge_writing(uvw, arrays["normal_force_n"], letters_of(task, strokes), deciding_letters=deciding)
-    return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes)
+    deciding = None if judged_texts is None else judged_texts * len(WIPE_DIRECTIONS_DEG)
+    return judge_wiping(uvw[:, :2], arrays["normal_force_n"], strokes, deciding_directions=deciding)
 
 
 def demonstration_verdict(episode, nominal: bool = False, leader: bool = False) -> dict:
@@ -131,8 +132,10 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
 
 
 def _deciding_part(arrays: dict, strokes: list[np.ndarray], verdict: dict):
-    """A trial's ink up to where its deciding letters' last pen-down segment ends, and their template strokes."""
-    n_strokes = sum(letter["expected_segments"] for letter in verdict["letters"] if letter["deciding"])
+    """A trial's trace up to where its deciding letters' last pen-down segment (its deciding directions' last
+    contact span) ends, and their template strokes."""
+    n_strokes = sum(letter["expected_segments"] for letter in verdict["letters"] if letter["deciding"]) \
+        if "letters" in verdict else len(verdict["coverage"])
     stop = verdict["deciding_stop_tick"] or len(arrays["tip_pos_m"])
     return {k: v[:stop] for k, v in arrays.items()}, strokes[:n_strokes]
 
@@ -158,12 +161,11 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
     paper's selection for its hierarchies), the lower layer then at its last epoch. `judged_texts`: a writing
-    trial writes and is judged on its first so many texts (the paper's ABC task: 1; TRIAL_MARGIN_TEXTS); None: all."""
+    trial writes (wipes) and is judged on its first so many texts (wipes; the paper's ABC and wiping tasks: 1;
+    TRIAL_MARGIN_TEXTS); None: all."""
     info = run_task(run) | (task or {})
     if judged_texts is not None:
         reps = info.get("repetitions") or 1
-        if info["kind"] != "write":
-            raise PolicyError(f"{run}: judged texts apply to writing; this run's task is {info['kind']}")
         if not 1 <= judged_texts <= reps:
             raise PolicyError(f"{run}: {judged_texts} judged texts; expected 1 to the {reps} its trials write")
     of_upper = checkpoints_of == "upper"
@@ -189,7 +191,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         per_episode.append(entry)
         name = f"{condition_key(cond)}-trial{k:02d}" + ("" if ckpt is None else f"-epoch{ckpt}")
         _write_trace(out / "episodes" / f"{name}.parquet", arrays, strokes, {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
-        if judged_texts is not None:  # the figure shows what was judged: the deciding letters' ink and templates
+        if judged_texts is not None:  # the figure shows what was judged: the deciding part and its templates
             arrays, strokes = _deciding_part(arrays, strokes, verdict)
         traces.setdefault(condition_key(cond), []).append((task, arrays, strokes, success))
         bar.set_postfix(success=f"{successes}/{i + 1}")
@@ -207,7 +209,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
         fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
         ok = sum(s for *_, s in runs)
-        judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} texts)"
+        unit = "texts" if task.kind == "write" else "wipes"
+        judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} {unit})"
         ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")
     result = {"per_episode": per_episode,
               "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},

@@ -160,7 +160,8 @@ class Experiment:
     to keep the preset to its hour."""
     judged_texts: int | None = None
     """The texts at the start of a trial that it runs for and that decide its success (None: a whole demonstration
-    file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three."""
+    file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three; wipe: 1, the
+    paper's task (one wipe of three directions in about 30 s, §V-D), where a file holds two."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -204,7 +205,7 @@ EXPERIMENTS = {
     "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, standard_budget_s=180.0,
                             judged_texts=1),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
-    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
+    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5), judged_texts=1),
 }
 
 
@@ -825,7 +826,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                               "key": key},
                "preset_settings": asdict(preset), "methods": results,
                "judged_texts": None if judged_texts is None else  # of the texts a file holds
-               {"text": experiment.text, "deciding": judged_texts, "written": texts_per_file},
+               {"text": experiment.text or "wipe", "deciding": judged_texts, "written": texts_per_file},
                "stage_seconds": timings,
                "paper": PAPER_RESULTS.get(name, {})}
     if "data" in collected and "data" not in datasets:  # the PE figure's: the paper recipe's demonstrations
@@ -1017,9 +1018,10 @@ def _judged_sentence(s: dict) -> str:
         return ""
     text, n, written = texts["text"], texts["deciding"], texts["written"]
     first = f"its first {text}" if n == 1 else f"its first {n} {text}'s"
+    letters = "" if text == "wipe" else f", and the letters table counts {'its' if n == 1 else 'their'} letters"
     return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task): it runs for "
-            f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a text more, and "
-            f"the letters table counts {'its' if n == 1 else 'their'} letters.")
+            f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a {text} more"
+            f"{letters}.")
 
 
 def report_markdown(s: dict) -> str:

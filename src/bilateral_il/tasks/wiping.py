@@ -32,10 +32,37 @@ def _cells_under(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int])
     return out
 
 
-def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: list[np.ndarray]) -> dict:
-    """uv (T, 2) eraser centre on the board [m]; direction_strokes: each direction's commanded path (N, 2)."""
+def contact_spans(pressing: np.ndarray) -> list[list[int]]:
+    """[start, stop) tick spans of pressing, joined across gaps shorter than a deliberate lift (LIFT_MIN_S): one
+    span per direction wiped."""
+    spans = []
+    for a, b in runs_of(pressing):
+        if spans and (a - spans[-1][1]) * 1e-3 < LIFT_MIN_S:
+            spans[-1][1] = b
+        else:
+            spans.append([a, b])
+    return spans
+
+
+def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: list[np.ndarray],
+                 deciding_directions: int | None = None) -> dict:
+    """uv (T, 2) eraser centre on the board [m]; direction_strokes: each direction's commanded path (N, 2), in
+    wiping order. `deciding_directions`: only the first so many decide (the paper's task is one wipe of three
+    directions, where a file holds two): the trace is judged up to the end of its contact span of that number,
+    the spans dealt out to the directions in time order as a writing judge deals pen-down segments to strokes (the
+    whole trace when it has fewer spans)."""
     normal_force_n = np.asarray(normal_force_n) if len(normal_force_n) else np.zeros(1)
     uv = uv if len(uv) else np.zeros((1, 2))
+    stop = None
+    if deciding_directions is not None:
+        if not 1 <= deciding_directions <= len(direction_strokes):
+            raise ValueError(f"deciding_directions {deciding_directions}: expected 1 to the "
+                             f"{len(direction_strokes)} directions of the run")
+        spans = contact_spans(normal_force_n > ERASE_FORCE_N)
+        stop = spans[deciding_directions - 1][1] if len(spans) >= deciding_directions else None
+        direction_strokes = direction_strokes[:deciding_directions]
+        if stop is not None:
+            normal_force_n, uv = normal_force_n[:stop], uv[:stop]
     pts = np.concatenate(direction_strokes)
     origin = pts.min(0) - 0.03
     shape = tuple(np.ceil((pts.max(0) + 0.03 - origin) / CELL_M).astype(int) + 1)
@@ -63,14 +90,8 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
         directions.append(float(erased[target].mean()))
     down = normal_force_n > ERASE_FORCE_N
     mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
-    spans, in_contact = [], 0  # contact runs joined across gaps shorter than a deliberate lift
-    for a, b in runs_of(down):
-        if spans and (a - spans[-1][1]) * 1e-3 < LIFT_MIN_S:
-            spans[-1][1] = b
-        else:
-            spans.append([a, b])
-        in_contact += b - a
-    span_ticks = sum(b - a for a, b in spans)
+    in_contact = sum(b - a for a, b in runs_of(down))
+    span_ticks = sum(b - a for a, b in contact_spans(down))
     contact = in_contact / span_ticks if span_ticks else 0.0
     reasons = [f"direction {i + 1}: {100 * c:.1f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
                for i, c in enumerate(directions) if c < COVERAGE_MIN]
@@ -79,4 +100,4 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
     if contact < CONTACT_MIN:
         reasons.append(f"contact {100 * contact:.1f} % of wiping time, need {100 * CONTACT_MIN:.0f} %")
     return {"success": not reasons, "reasons": reasons, "coverage": directions, "mean_force_n": mean_f,
-            "contact_ratio": contact}
+            "contact_ratio": contact, "deciding_stop_tick": stop}
