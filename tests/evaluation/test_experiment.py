@@ -522,14 +522,12 @@ def test_the_epochs_trained_count_the_share_of_an_epoch_a_budget_cut(tmp_path):
     assert _epochs(last_only)["model"]["trained"] == 107.38
 
 
-def test_write_abc_and_wipe_judge_the_papers_task_their_first_text_and_evaluate_again_when_judged_otherwise(tmp_path):
+def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when_judged_otherwise(tmp_path):
     from bilateral_il.evaluation.experiment import _evaluated, _judged_sentence, _judged_texts
-    assert EXPERIMENTS["write-abc"].judged_texts == EXPERIMENTS["wipe"].judged_texts == 1
-    assert all(EXPERIMENTS[n].judged_texts is None for n in ("write-b", "write-xyz"))
+    assert EXPERIMENTS["write-abc"].judged_texts == 1
+    assert all(EXPERIMENTS[n].judged_texts is None for n in ("write-b", "write-xyz", "wipe"))
     judged = {p: _judged_texts(EXPERIMENTS["write-abc"], PRESETS[p]) for p in PRESETS}
     assert judged == {"quick": (1, None), "standard": (3, 1), "paper": (3, 1)}  # quick's files hold one ABC
-    assert {p: _judged_texts(EXPERIMENTS["wipe"], PRESETS[p]) for p in PRESETS} == \
-        {"quick": (2, 1), "standard": (2, 1), "paper": (2, 1)}  # every wiping file holds two wipes
     assert _judged_texts(EXPERIMENTS["write-b"], PRESETS["paper"]) == (4, None)
     (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": None}))
     assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None  # judged on all 3 ABC's

@@ -160,8 +160,10 @@ class Experiment:
     to keep the preset to its hour."""
     judged_texts: int | None = None
     """The texts at the start of a trial that it runs for and that decide its success (None: a whole demonstration
-    file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three; wipe: 1, the
-    paper's task (one wipe of three directions in about 30 s, §V-D), where a file holds two."""
+    file's). write-abc: 1, the paper's task (one ABC in about 20 s, §V-B), where a file holds three. Wiping keeps
+    its whole file of two wipes: judged on its first wipe alone against the nominal template, 7 of 12 of its own
+    demonstrations fail (direction 1 86-97 % erased; the whole file's two passes: 3 of 12), so the erasing
+    thresholds, calibrated on two wipes, would first need calibrating for one (`bil eval --judged-texts 1`)."""
 
     def methods(self, which: str) -> list[Method]:
         up, low = self.hierarchy_ar
@@ -205,7 +207,7 @@ EXPERIMENTS = {
     "write-abc": Experiment("write-abc", "write", "ABC", "ABC", (5, 1), FOUND_RECIPE, standard_budget_s=180.0,
                             judged_texts=1),
     "write-xyz": Experiment("write-xyz", "write", "XYZ", "ABC", (5, 1), FOUND_RECIPE),
-    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5), judged_texts=1),
+    "wipe": Experiment("wipe", "wipe", None, "wipe", (5, 5)),
 }
 
 
