@@ -536,7 +536,7 @@ def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when
     assert _evaluated(tmp_path / "none", None) is None
     sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
     assert "its first ABC passes (the paper's task): it runs for that share of a demonstration file of 3" in sentence
-    assert "letters table" in sentence
+    assert "letters table" in sentence and "half a text more" in sentence
     wipe = _judged_sentence({"judged_texts": {"text": "wipe", "deciding": 1, "written": 2}})
     assert "its first wipe passes" in wipe and "half a wipe more" in wipe and "letters" not in wipe
     assert _judged_sentence({"judged_texts": None}) == _judged_sentence({}) == ""

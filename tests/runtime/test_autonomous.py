@@ -116,6 +116,18 @@ def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(d
     assert lengths == {None: 2000, 1: round(2000 * (1 + TRIAL_MARGIN_TEXTS) / 2)}
 
 
+def test_a_wipe_judged_on_its_first_wipe_runs_three_quarters_and_judges_three_directions(demo):
+    from bilateral_il.evaluation.evaluate import trial
+    info = {"kind": "wipe", "text": None, "repetitions": 2, "duration_s": 2.0}
+    lengths = {}
+    for judged in (None, 1):
+        _, arrays, _, _, verdict = trial(FrozenPolicy(demo.leader[0]), info, {"tilt_deg": 10.0},
+                                         np.random.default_rng(0), preset("sim"), judged_texts=judged)
+        lengths[judged] = len(arrays["tip_pos_m"])
+        assert len(verdict["coverage"]) == (6 if judged is None else 3) and not verdict["success"]
+    assert lengths == {None: 2000, 1: 1500}
+
+
 def test_the_figure_of_a_judged_trial_keeps_the_deciding_letters_ink_and_templates():
     from bilateral_il.evaluation.evaluate import _deciding_part
     arrays = {"tip_pos_m": np.zeros((100, 3)), "normal_force_n": np.zeros(100)}
@@ -125,3 +137,6 @@ def test_the_figure_of_a_judged_trial_keeps_the_deciding_letters_ink_and_templat
     part, kept = _deciding_part(arrays, strokes, verdict)
     assert {k: len(v) for k, v in part.items()} == {"tip_pos_m": 40, "normal_force_n": 40} and len(kept) == 3
     assert len(_deciding_part(arrays, strokes, verdict | {"deciding_stop_tick": None})[0]["tip_pos_m"]) == 100
+    wipe = {"deciding_stop_tick": 40, "coverage": [1.0, 1.0, 1.0]}  # a wipe's verdict: its deciding directions
+    part, kept = _deciding_part(arrays, strokes, wipe)
+    assert len(part["normal_force_n"]) == 40 and len(kept) == 3

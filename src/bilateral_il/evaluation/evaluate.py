@@ -167,7 +167,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     if judged_texts is not None:
         reps = info.get("repetitions") or 1
         if not 1 <= judged_texts <= reps:
-            raise PolicyError(f"{run}: {judged_texts} judged texts; expected 1 to the {reps} its trials write")
+            unit = "texts" if info["kind"] == "write" else "wipes"
+            raise PolicyError(f"{run}: {judged_texts} judged {unit}; expected 1 to the {reps} its trials {info['kind']}")
     of_upper = checkpoints_of == "upper"
     policies = {c: Policy(run, None if of_upper else c, drive_lower_with, c if of_upper else upper_checkpoint,
                           upper_measure_every, goal_floor_mm)

@@ -1022,7 +1022,8 @@ def _judged_sentence(s: dict) -> str:
     first = f"its first {text}" if n == 1 else f"its first {n} {text}'s"
     letters = "" if text == "wipe" else f", and the letters table counts {'its' if n == 1 else 'their'} letters"
     return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task): it runs for "
-            f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a {text} more"
+            f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a "
+            f"{'wipe' if text == 'wipe' else 'text'} more"
             f"{letters}.")
 
 
