@@ -844,8 +844,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                "lower layer in place of its upper layer (experiment 3)")
     ev.add_argument("--judged-texts", type=_positive_int, default=None, metavar="N",
                     help="a trial runs for its first N texts or wipes (and half of one more) and succeeds when they "
-                         "pass (1: the paper's ABC and wiping tasks, as bil experiment write-abc and wipe judge; "
-                         "default: the demonstrations' whole length, every text or wipe judged)")
+                         "pass (1: the paper's ABC and wiping tasks; bil experiment write-abc judges so, wipe not "
+                         "yet; default: the demonstrations' whole length, every text or wipe judged)")
     ev.add_argument("--hold", action="store_true", help="hold the 50 Hz command instead of interpolating it")
     ev.add_argument("--horizontal-lag-ms", type=float, default=0.0, metavar="MS",
                     help="deviation from the paper (option): the angles sent put the tip where the prediction of MS "

@@ -164,10 +164,10 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     trial writes (wipes) and is judged on its first so many texts (wipes; the paper's ABC and wiping tasks: 1;
     TRIAL_MARGIN_TEXTS); None: all."""
     info = run_task(run) | (task or {})
+    unit = "texts" if info["kind"] == "write" else "wipes"
     if judged_texts is not None:
         reps = info.get("repetitions") or 1
         if not 1 <= judged_texts <= reps:
-            unit = "texts" if info["kind"] == "write" else "wipes"
             raise PolicyError(f"{run}: {judged_texts} judged {unit}; expected 1 to the {reps} its trials {info['kind']}")
     of_upper = checkpoints_of == "upper"
     policies = {c: Policy(run, None if of_upper else c, drive_lower_with, c if of_upper else upper_checkpoint,
@@ -210,7 +210,6 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
         fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
         ok = sum(s for *_, s in runs)
-        unit = "texts" if task.kind == "write" else "wipes"
         judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} {unit})"
         ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")
     result = {"per_episode": per_episode,

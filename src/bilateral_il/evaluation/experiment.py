@@ -1020,11 +1020,11 @@ def _judged_sentence(s: dict) -> str:
         return ""
     text, n, written = texts["text"], texts["deciding"], texts["written"]
     first = f"its first {text}" if n == 1 else f"its first {n} {text}'s"
-    letters = "" if text == "wipe" else f", and the letters table counts {'its' if n == 1 else 'their'} letters"
+    wipe = text == "wipe"
+    letters = "" if wipe else f", and the letters table counts {'its' if n == 1 else 'their'} letters"
     return (f" A trial succeeds when {first} pass{'es' if n == 1 else ''} (the paper's task): it runs for "
             f"{'that' if n == 1 else 'their'} share of a demonstration file of {written} and half a "
-            f"{'wipe' if text == 'wipe' else 'text'} more"
-            f"{letters}.")
+            f"{'wipe' if wipe else 'text'} more{letters}.")
 
 
 def report_markdown(s: dict) -> str:

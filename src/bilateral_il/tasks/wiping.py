@@ -88,10 +88,9 @@ def judge_wiping(uv: np.ndarray, normal_force_n: np.ndarray, direction_strokes: 
         for cells in _cells_under(dense, origin, shape):
             target[cells] = True
         directions.append(float(erased[target].mean()))
-    down = normal_force_n > ERASE_FORCE_N
-    mean_f = float(normal_force_n[down].mean()) if down.any() else 0.0
-    in_contact = sum(b - a for a, b in runs_of(down))
-    span_ticks = sum(b - a for a, b in contact_spans(down))
+    mean_f = float(normal_force_n[pressing].mean()) if pressing.any() else 0.0
+    in_contact = sum(b - a for a, b in runs_of(pressing))
+    span_ticks = sum(b - a for a, b in contact_spans(pressing))
     contact = in_contact / span_ticks if span_ticks else 0.0
     reasons = [f"direction {i + 1}: {100 * c:.1f} % of its cells erased, need {100 * COVERAGE_MIN:.0f} %"
                for i, c in enumerate(directions) if c < COVERAGE_MIN]
