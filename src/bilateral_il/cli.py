@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .memory import keep_freed_memory
 
 
 class UsageError(ValueError):
@@ -994,6 +995,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         (parser if args.command is None else parser._subparsers._group_actions[0].choices[args.command]).print_help()
         return 2
+    keep_freed_memory()  # training's activations reused in the heap, not fresh pages at every step
     try:
         return args.func(args)
     except UsageError as e:

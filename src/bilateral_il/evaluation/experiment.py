@@ -12,7 +12,6 @@ DIR/figures/         ink traces per method per condition, loss curves, the PE-di
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import json
 import math
@@ -35,6 +34,7 @@ from ..control import preset as gain_preset
 from ..data import load_dataset
 from ..data.preprocess import decimate
 from ..io import atomic_path, write_json
+from ..memory import keep_freed_memory, release_freed_memory
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
@@ -430,6 +430,7 @@ def _worker_init() -> None:
     import torch
 
     torch.set_num_threads(1)
+    keep_freed_memory()
     parent = os.getppid()
 
     def watch() -> None:
@@ -449,10 +450,7 @@ def _released(task, *args, **kwargs):
         return task(*args, **kwargs)
     finally:
         gc.collect()
-        try:
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
-        except (OSError, AttributeError):  # not glibc: nothing to trim
-            pass
+        release_freed_memory()
 
 
 def _train(job: _TrainJob, preset: Preset, seed: int, gains, progress: bool = False,
