@@ -23,6 +23,7 @@ from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
 from bilateral_il.evaluation.experiment import RUN_TIME_ROWS
 from bilateral_il.evaluation.recipes import recipe
+from bilateral_il.memory import keep_freed_memory
 from bilateral_il.training.runs import layer_dirs, train_run
 
 
@@ -41,6 +42,7 @@ def main() -> None:
                          "schedule, so the weights are the same epoch by epoch)")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as an experiment's workers train
+    keep_freed_memory()
 
     results = json.loads((args.experiment / "results.json").read_text())
     method, seed = results["methods"][args.key], results["seed"]

@@ -21,6 +21,7 @@ import torch
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.experiment import EXPERIMENTS, Preset, recipe_settings
 from bilateral_il.evaluation.recipes import recipe
+from bilateral_il.memory import keep_freed_memory
 from bilateral_il.training.runs import layer_names, train_run, write_hierarchy_manifest
 
 
@@ -32,6 +33,7 @@ def main() -> None:
     ap.add_argument("--members", help="which upper layers of the ensemble, e.g. 0,1 (default all)")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as bil experiment's processes
+    keep_freed_memory()
     request = json.loads((args.exp / "experiment.json").read_text())
     if request.get("tune"):
         raise SystemExit(f"{args.exp}: tuned with --tune; this script retrains with the preset's sizes only")

@@ -1,37 +1,46 @@
-import ctypes
-import os
+import subprocess
 import sys
 
-import numpy as np
 import pytest
 
+from bilateral_il.memory import _libc
+
+# In a fresh interpreter, so that the heap holds nothing of earlier tests: the buffer then lies at the heap's top,
+# where a trim threshold under its size would hand it back as soon as it is freed.
+_BUFFER_KEPT_AND_RELEASED = """
+import ctypes, gc, os
+import numpy as np
 from bilateral_il.memory import keep_freed_memory, release_freed_memory
 
+class Mallinfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                     "fsmblks", "uordblks", "fordblks", "keepcost")]
 
-class _Mallinfo2(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_size_t) for name in
-                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
-                 "keepcost")]
-
-
-def _resident_bytes() -> int:
+def resident():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Mallinfo2
+gc.disable()
+keep_freed_memory()
+mb = 256 << 20
+buffer = np.ones(mb // 8)
+assert libc.mallinfo2().hblkhd < mb, "mmapped"
+held = resident()
+del buffer
+assert resident() > held - mb // 10, "handed back when freed"
+release_freed_memory()
+assert resident() < held - mb * 9 // 10, "kept after the release"
+"""
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
-def test_a_big_buffer_comes_from_the_heap_stays_there_when_freed_and_is_released_on_request():
-    libc = ctypes.CDLL("libc.so.6")
-    if not hasattr(libc, "mallinfo2"):
-        pytest.skip("glibc < 2.33")
-    libc.mallinfo2.restype = _Mallinfo2
-    keep_freed_memory()
-    mb = 256 << 20
-    mmapped = libc.mallinfo2().hblkhd
-    buffer = np.ones(mb // 8)
-    assert libc.mallinfo2().hblkhd - mmapped < mb  # not mmapped (glibc's default for anything over 32 MB)
-    resident = _resident_bytes()
-    del buffer
-    assert _resident_bytes() > resident - mb // 10  # kept in the process for the next step's buffer
-    release_freed_memory()
-    assert _resident_bytes() < resident - mb * 9 // 10  # handed back
+
+@pytest.mark.skipif(_libc() is None or not hasattr(_libc(), "mallinfo2"), reason="glibc >= 2.33's malloc")
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_big_buffer_comes_from_the_heap_stays_there_when_freed_and_is_released_on_request(keep):
+    code = _BUFFER_KEPT_AND_RELEASED if keep else _BUFFER_KEPT_AND_RELEASED.replace("\nkeep_freed_memory()", "\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if keep:
+        assert run.returncode == 0, run.stderr
+    else:  # glibc's defaults: the check itself can fail
+        assert "AssertionError: mmapped" in run.stderr

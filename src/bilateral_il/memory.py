@@ -3,8 +3,8 @@ activations at every training step, and glibc by default serves those from fresh
 
 Measured here (3 epochs of the write-b quick preset's LSTM AR 1 on one thread, 25 Dec): 11.6 M page faults and
 28.6 s of system time in a 52.7 s training; kept in the heap, 0.31 M and 3.0 s in a 23.9-28.8 s training. The
-validation loss moved in its 8th digit (MKL's sums depend on where the buffers lie); a given seed still gives the same
-numbers on a given machine.
+validation loss moved in its 8th digit (MKL's sums depend on where the buffers lie); the same seed gave the same
+losses run after run, and the experiments' tables stayed cell for cell the same.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ def _libc():
 
 
 def keep_freed_memory() -> None:
-    """Serve every allocation from the heap (no mmap) and keep what is freed there for the next step, up to 2 GB
-    free at the heap's top. Once per process, before training; `release_freed_memory` hands it back."""
+    """Serve every allocation of the main thread from the heap (no mmap) and keep what is freed there for the next
+    step, up to 2 GB free at the heap's top. Once per process, before training; `release_freed_memory` hands it back."""
     libc = _libc()
     if libc is not None:
         libc.mallopt(_M_MMAP_MAX, 0)

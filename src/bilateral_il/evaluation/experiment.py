@@ -806,14 +806,15 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         trained_settings, after = {}, _after(plans)
         for job in sorted(plans, key=lambda j: after[j.key] is not None):
             stage(f"{'tune and ' if tune else ''}train {job.key}")
-            trained_settings[job.key] = _train(job, preset, seed, gains, progress, datasets)
+            trained_settings[job.key] = _released(_train, job, preset, seed, gains, progress, datasets)
     results: dict = {job.key: job.summary(trained_settings[job.key]) for job in plans}
 
     if evaluated is None:  # one after another, in the main process
         evaluated = {}
         for job in plans:
             stage(f"eval {job.key}")
-            evaluated[job.key] = _evaluate(job, preset, conditions, seed, gains, out, trajectories, progress)
+            evaluated[job.key] = _released(_evaluate, job, preset, conditions, seed, gains, out, trajectories,
+                                           progress)
     for job in plans:
         results[job.key].update(evaluated[job.key])
 
