@@ -24,14 +24,14 @@ libc = ctypes.CDLL("libc.so.6")
 libc.mallinfo2.restype = Mallinfo2
 gc.disable()
 keep_freed_memory()
-mb = 256 << 20
-buffer = np.ones(mb // 8)
-assert libc.mallinfo2().hblkhd < mb, "mmapped"
+size = 256 << 20  # bytes
+buffer = np.ones(size // 8)
+assert libc.mallinfo2().hblkhd < size, "mmapped"
 held = resident()
 del buffer
-assert resident() > held - mb // 10, "handed back when freed"
+assert resident() > held - size // 10, "handed back when freed"
 release_freed_memory()
-assert resident() < held - mb * 9 // 10, "kept after the release"
+assert resident() < held - size * 9 // 10, "kept after the release"
 """
 
 
