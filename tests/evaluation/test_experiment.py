@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 
 from bilateral_il.cli import main
-from bilateral_il.evaluation.experiment import (EXPERIMENTS, PRESETS, Preset, _hierarchy_claims, _label, _machine,
-                                               preset_of, recipe_settings, run_experiment, selected_checkpoints)
+from bilateral_il.evaluation.experiment import (EXPERIMENTS, NAME_MAX, PRESETS, Preset, _hierarchy_claims, _label,
+                                               _machine, _path_name, preset_of, recipe_settings, run_experiment,
+                                               selected_checkpoints)
 from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
 from bilateral_il.training.runs import RunError
 
@@ -72,6 +73,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert "## Autoregressive number" in report and "AR 20 " in report
     assert "## The hierarchies against MTRNN and CW-RNN" in report and "Training time against cwrnn-f2fl" in report
     assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
+    assert any(p.name.startswith("ink-prop1-f2fl+R+goal-floor-") for p in (out / "figures").iterdir())
     assert (out / "figures" / "loss-prop1-f2fl-upper.png").exists()
     mtimes = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")}
     second = run_experiment("write-b", TINY, out, seed=3, progress=False)  # resumes: nothing trained again
@@ -79,6 +81,16 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert {k: m["success_rate"] for k, m in second["methods"].items()} == \
         {k: m["success_rate"] for k, m in first["methods"].items()}
     assert main(["experiment", "write-b", "--preset", "quick", "--out", str(out), "--quiet"]) == 2  # another request
+
+
+def test_a_name_too_long_for_the_file_system_keeps_its_start_and_a_hash(tmp_path):
+    assert _path_name("prop1-f2fl+R", ".png") == "prop1-f2fl+R.png"
+    long_a = "ink-prop1-f2fl+" + FOUND_RECIPE + "+passing-demos+goal-floor+horizontal-lag-20"  # 255 with .png
+    long_b = long_a.replace("-20", "-35")
+    a, b = _path_name(long_a, ".png"), _path_name(long_b, ".png")
+    assert len(a) == NAME_MAX and a.endswith(".png") and a.startswith(long_a[:200])
+    assert a != b and a == _path_name(long_a, ".png")  # apart, and the same name on every call
+    (tmp_path / _path_name("x" * 1000)).mkdir()  # the file system takes it
 
 
 def test_experiment_cli_errors(tmp_path, capsys):

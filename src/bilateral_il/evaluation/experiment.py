@@ -13,6 +13,7 @@ DIR/figures/         ink traces per method per condition, loss curves, the PE-di
 from __future__ import annotations
 
 import gc
+import hashlib
 import json
 import math
 import multiprocessing
@@ -512,7 +513,7 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     """Evaluate (or read back) one trained job at every condition into out/eval/<key>: what results.json keeps of
     it beside its training (an evaluation judged on other texts than the job's is run again). `trajectories`
     (write-xyz): a direct-teaching trajectory per height drives the lower layer."""
-    run, eval_dir = job.run, out / "eval" / job.key
+    run, eval_dir = job.run, out / "eval" / _path_name(job.key)
     run_time = recipe(job.recipe_name).run_time(job.method.model)
     # The paper selects E_med, E_med ± Δ, ± 2Δ on a hierarchy's upper layer (§IV-B), the lower at its last epoch.
     # With one checkpoint (quick, standard) the upper runs at its last epoch and the lower at its best validation
@@ -785,12 +786,12 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
         chosen = recipe(recipe_name)
         # Recipes that change only the run time share the run of the same data and training.
         trained_as = [r for r in recipe_name.split("+") if not RECIPES[r].run_time_only] or ["paper"]
-        run = out / "runs" / (m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
+        run = out / "runs" / _path_name(m.key + ("" if trained_as == ["paper"] else "+" + "+".join(trained_as)))
         settings = recipe_settings(m, experiment, preset, chosen)
         if name == "write-xyz" and lower_from is not None:
             run = Path(lower_from)  # write-abc's trained Proposed II, reused as it is
         plans.append(_TrainJob(key_, recipe_name, m, run, settings, demonstrations(chosen),
-                               lower_demonstrations(chosen), out / "tune" / key_ if tune else None,
+                               lower_demonstrations(chosen), out / "tune" / _path_name(key_) if tune else None,
                                out / "runs" / m.key, reused=name == "write-xyz" and lower_from is not None,
                                judged_texts=judged_texts))
     evaluated = None
@@ -911,11 +912,12 @@ def figures(out: Path, summary: dict, episodes) -> None:
     fig.mkdir(exist_ok=True)
     for key, r in summary["methods"].items():
         for png in sorted(Path(r["eval_dir"]).rglob("ink-*.png")):
-            shutil.copyfile(png, fig / f"ink-{key}-{png.stem[4:]}.png")
+            shutil.copyfile(png, fig / _path_name(f"ink-{_label(key)}-{png.stem[4:]}", ".png"))
         run = Path(r["run_dir"])
         for layer in ("", "upper", "lower"):
             if (run / layer / "loss.png").exists():
-                shutil.copyfile(run / layer / "loss.png", fig / f"loss-{key}{'-' + layer if layer else ''}.png")
+                shutil.copyfile(run / layer / "loss.png",
+                                fig / _path_name(f"loss-{_label(key)}{'-' + layer if layer else ''}", ".png"))
     if episodes:
         from .pe import pe_figure_for_trial
 
@@ -946,6 +948,19 @@ def _pct(x: float | None) -> str:
 def _label(key: str) -> str:
     """A method's key as report.md writes it: the found recipe, 17 parts long, as R (results.json spells it out)."""
     return re.sub(re.escape("+" + FOUND_RECIPE) + r"(?=\+|$)", "+R", key)
+
+
+NAME_MAX = 240
+"""Characters of a file or folder name made from a method's key: file systems take 255 bytes, and recipes combined
+with + run longer (the found recipe, `passing-demos` and both run-time rows: 259 in a figure's name)."""
+
+
+def _path_name(name: str, suffix: str = "") -> str:
+    """`name` + `suffix` as a file or folder name: a name too long keeps its start and a hash of the whole."""
+    if len(name) + len(suffix) <= NAME_MAX:
+        return name + suffix
+    digest = hashlib.sha1(name.encode()).hexdigest()[:12]
+    return name[:NAME_MAX - len(suffix) - len(digest) - 1] + "~" + digest + suffix
 
 
 def _ar_study(s: dict) -> list[str]:
@@ -1079,8 +1094,9 @@ def report_markdown(s: dict) -> str:
         else:
             lines += ["| method | result |", "|---|---|"] + [f"| {k} | {v} |" for k, v in paper.items()]
     lines += ["", "## Figures", ""]
-    lines.append("Ink traces per method and condition: `figures/ink-<method>-<condition>.png`; loss curves: "
-                 "`figures/loss-<method>[-upper|-lower].png`; PE divergence: `figures/pe-divergence.png`.")
+    lines.append("Ink traces per method and condition: `figures/ink-<method>-<condition>.png` (the found recipe "
+                 "written R); loss curves: `figures/loss-<method>[-upper|-lower].png`; PE divergence: "
+                 "`figures/pe-divergence.png`.")
     lines += ["", "Every number here is in results.json; every method's run folder is in `runs/` and can be "
               "evaluated again with `bil eval`.", ""]
     return "\n".join(lines)
