@@ -390,7 +390,7 @@ def cmd_tune(args) -> int:
 def cmd_eval(args) -> int:
     from .control import preset
     from .evaluation.evaluate import evaluate
-    from .runtime.autonomous import MAX_HORIZONTAL_LAG_MS
+    from .runtime.autonomous import MAX_HORIZONTAL_LAG_MS, MAX_TANGENTIAL_FORCE_SCALE
     from .runtime.policy import PolicyError
     from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
 
@@ -399,6 +399,11 @@ def cmd_eval(args) -> int:
     if not 0.0 <= args.horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
         raise UsageError(f"--horizontal-lag-ms {args.horizontal_lag_ms:g} is out of range: valid is 0 to "
                          f"{MAX_HORIZONTAL_LAG_MS:g} ms")
+    if not 0.0 <= args.tangential_force_scale <= MAX_TANGENTIAL_FORCE_SCALE:
+        raise UsageError(f"--tangential-force-scale {args.tangential_force_scale:g} is out of range: valid is 0 to "
+                         f"{MAX_TANGENTIAL_FORCE_SCALE:g}")
+    if args.tangential_force_scale != 1.0 and args.tilts is not None:
+        raise UsageError("--tangential-force-scale is for writing (--heights); the tilted board keeps 1")
     if args.heights is not None:
         for h in args.heights:
             _checked("--heights", check_range, "--heights", h, PAPER_HEIGHT_RANGE_MM, "mm")
@@ -420,7 +425,8 @@ def cmd_eval(args) -> int:
         result = evaluate(Path(args.run), conditions, args.trials, args.seed, out, preset(args.gains), checkpoints,
                           not args.hold, trajectory, not args.quiet, upper_checkpoint=args.upper_checkpoint,
                           upper_measure_every=args.upper_measure_every, goal_floor_mm=args.goal_floor_mm,
-                          horizontal_lag_ms=args.horizontal_lag_ms, judged_texts=args.judged_texts)
+                          horizontal_lag_ms=args.horizontal_lag_ms, judged_texts=args.judged_texts,
+                          tangential_force_scale=args.tangential_force_scale)
     except PolicyError as e:
         raise UsageError(str(e)) from None
     print(json.dumps({"aggregated": result["aggregated"],
@@ -853,6 +859,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "ms earlier put it horizontally, at the present prediction's height; velocities and torques "
                          "as predicted (default 0: the prediction as it is, as in the paper; 40 tightens the "
                          "follower's ink, see docs/closed-loop.md)")
+    ev.add_argument("--tangential-force-scale", type=float, default=1.0, metavar="K",
+                    help="deviation from the paper (option, writing): the predicted torque's tip force in the "
+                         "paper's plane times K, its press as predicted (default 1: as in the paper; 0.7 puts "
+                         "replayed demonstrations' ink at the leader path's size, see docs/closed-loop.md)")
     ev.add_argument("--gains", default="sim", choices=("sim", "paper", "stiff"),
                     help="the follower's gain preset in autonomous operation (default sim, as recorded; stiff: "
                          "deviation, omega_n 30 rad/s, the follower closer to the commanded path)")

@@ -68,6 +68,8 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", str(run), "--heights", "45", "--horizontal-lag-ms", "150", "--out", str(tmp_path / "z")]) == 2
     assert "--horizontal-lag-ms 150 is out of range: valid is 0 to 100 ms" in capsys.readouterr().err
+    assert main(["eval", str(run), "--heights", "45", "--tangential-force-scale", "3", "--out", str(tmp_path / "t")]) == 2
+    assert "--tangential-force-scale 3 is out of range: valid is 0 to 2" in capsys.readouterr().err
     assert main(["eval", str(run), "--heights", "45", "--judged-texts", "2", "--out", str(tmp_path / "w")]) == 2
     assert "2 judged texts; expected 1 to the 1 its trials write" in capsys.readouterr().err
     assert main(["eval", str(run), "--heights", "45", "--trials", "1", "--judged-texts", "1", "--out",
@@ -102,6 +104,27 @@ def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_heig
             assert tip[2] == pytest.approx(tips[k][2], abs=1e-9), (lag_ms, k)
     with pytest.raises(ValueError, match="horizontal_lag_ms must lie in"):
         AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 10, horizontal_lag_ms=150.0)
+
+
+def test_the_tangential_force_scale_scales_the_tip_force_in_the_papers_plane_and_keeps_the_press():
+    from bilateral_il.runtime.autonomous import AutonomousRig
+    from bilateral_il.sim import SceneConfig, inverse
+    from bilateral_il.sim.kinematics import jacobian
+
+    q0 = inverse(np.array([0.19, 0.009, 0.02]))  # the pen on the paper at 20 mm
+    target = np.zeros(9)
+    target[0::3] = q0
+    force = np.array([0.3, -0.2, -0.6])  # a drag along the paper and the press [N]
+    target[2::3] = jacobian(q0).T @ force
+    rig = AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 40, tangential_force_scale=0.7)
+    assert rig.advance(target) is None
+    sent = rig.rig.controller.command.copy()  # interpolation ends on the sent command
+    assert np.linalg.solve(jacobian(q0).T, sent[2::3]) == pytest.approx([0.21, -0.14, -0.6], abs=1e-9)
+    assert sent[0::3] == pytest.approx(q0) and target[2::3] == pytest.approx(jacobian(q0).T @ force)  # kept
+    with pytest.raises(ValueError, match="for writing on the level paper"):
+        AutonomousRig(SceneConfig(tilt_deg=10.0), preset("sim"), q0, 10, tangential_force_scale=0.7)
+    with pytest.raises(ValueError, match="tangential_force_scale must lie in"):
+        AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 10, tangential_force_scale=-1.0)
 
 
 def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(demo):

@@ -114,7 +114,7 @@ demonstrations' first ABC ends at 31-32 % of their file, so a policy up to about
 
 
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True,
-          horizontal_lag_ms: float = 0.0, judged_texts: int | None = None):
+          horizontal_lag_ms: float = 0.0, judged_texts: int | None = None, tangential_force_scale: float = 1.0):
     """One perturbed autonomous trial of `info`'s task (run_task) at this condition, judged: (task, arrays,
     strokes, watchdog reason or None, verdict); verdict["success"] is False also when the watchdog stopped it."""
     task = trial_task(info, condition)
@@ -123,7 +123,7 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     duration_s = info["duration_s"] if judged_texts is None else \
         info["duration_s"] * min(1.0, (judged_texts + TRIAL_MARGIN_TEXTS) / task.repetitions)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, duration_s, Perturbation.sample(rng), rng,
-                                    interpolate, horizontal_lag_ms)
+                                    interpolate, horizontal_lag_ms, tangential_force_scale)
     verdict = judge(task, arrays, strokes, judged_texts)
     verdict["success"] = bool(verdict["success"] and reason is None)
     if reason:
@@ -156,7 +156,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
              progress: bool = True, task: dict | None = None, upper_checkpoint: int | None = None,
              upper_measure_every: int = 1, checkpoints_of: str = "lower",
              goal_floor_mm: float | None = None, horizontal_lag_ms: float = 0.0,
-             judged_texts: int | None = None) -> dict:
+             judged_texts: int | None = None, tangential_force_scale: float = 1.0) -> dict:
     """`task` overrides what the run was trained on (text, repetitions, duration_s): e.g. XYZ written by a lower
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
@@ -184,7 +184,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
         task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
-                                                       horizontal_lag_ms, judged_texts)
+                                                       horizontal_lag_ms, judged_texts, tangential_force_scale)
         success = verdict["success"]
         successes += success
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
@@ -217,6 +217,7 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
               "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
               "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm, "judged_texts": judged_texts,
-              "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms, "gains": asdict(gains)}
+              "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms,
+              "tangential_force_scale": tangential_force_scale, "gains": asdict(gains)}
     write_json(out / "eval_info.json", result)
     return result

@@ -6,7 +6,10 @@ or a command outside the joint range.
 `horizontal_lag_ms` (an option beyond the paper) shapes the command: the angles sent put the tip where the
 prediction of that many ms earlier put it horizontally, at the present prediction's height; velocities and torques
 as predicted. In teleoperation and in closed loop the follower's ink comes out larger than its commanded path
-(docs/closed-loop.md, "Command timing")."""
+(docs/closed-loop.md, "Command timing"). `tangential_force_scale` (an option beyond the paper, writing) scales the
+part of the predicted torque that is a tip force in the paper's plane: that force, which moved both arms in the
+demonstration, pushes the follower alone past its command (replayed demonstrations at 0.7: ink 0.98-1.02x the
+leader's path, 1.06-1.10x at 1)."""
 
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import numpy as np
 
 from ..control import Gains
 from ..sim import Rig, SceneConfig, forward, inverse
+from ..sim.kinematics import jacobian
 from ..sim.recording import Recording
 from ..sim.scene import JOINT_RANGE_RAD
 
@@ -23,11 +27,19 @@ TICKS_PER_STEP = 20  # 1 ms control under the 20 ms model period
 MAX_HORIZONTAL_LAG_MS = 100.0  # five model periods (replayed demonstrations write at the command's size at 40)
 SATURATION_LIMIT_S = 1.0  # spec §5.2: warn if |τ^m| stays at the limit for more than 1 s; here the run ends
 JOINT_RANGE_MARGIN_RAD = 0.05  # commands a little beyond the range are still the model's business
+MAX_TANGENTIAL_FORCE_SCALE = 2.0
 
 
 def check_horizontal_lag(horizontal_lag_ms: float) -> None:
     if not 0.0 <= horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
         raise ValueError(f"horizontal_lag_ms must lie in [0, {MAX_HORIZONTAL_LAG_MS:g}], got {horizontal_lag_ms}")
+
+
+def check_tangential_force_scale(scale: float, scene: SceneConfig | None = None) -> None:
+    if not 0.0 <= scale <= MAX_TANGENTIAL_FORCE_SCALE:
+        raise ValueError(f"tangential_force_scale must lie in [0, {MAX_TANGENTIAL_FORCE_SCALE:g}], got {scale}")
+    if scale != 1.0 and scene is not None and scene.tool != "pen":
+        raise ValueError("tangential_force_scale is for writing on the level paper; the tilted board keeps 1")
 
 
 @dataclass(frozen=True)
@@ -58,8 +70,11 @@ class AutonomousRig:
 
     def __init__(self, scene: SceneConfig, gains: Gains, q0: np.ndarray, max_steps: int,
                  perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
-                 interpolate: bool = True, horizontal_lag_ms: float = 0.0):
+                 interpolate: bool = True, horizontal_lag_ms: float = 0.0, tangential_force_scale: float = 1.0):
         check_horizontal_lag(horizontal_lag_ms)
+        check_tangential_force_scale(tangential_force_scale, scene)
+        self._tangential_scale = tangential_force_scale
+        self._shaped = np.zeros(9)
         self.rig = Rig(perturbed_scene(scene, perturbation), gains, "autonomous",
                        sensor_noise_rad=perturbation.sensor_noise_rad, rng=rng if perturbation.sensor_noise_rad else None)
         self.rig.reset(np.asarray(q0, float) + np.asarray(perturbation.start_offset_rad))
@@ -93,6 +108,8 @@ class AutonomousRig:
                     f"{JOINT_RANGE_RAD[j].tolist()}")
         if self._lag_periods:
             target = self._lagged(target)
+        if self._tangential_scale != 1.0:
+            target = self._scaled_tangential(target)
         start, cmd, obs = self._previous, self.rig.controller.command, self.rig.controller.observers
         for k in range(TICKS_PER_STEP):
             if self.recording.steps >= len(self.recording._rows):
@@ -131,12 +148,29 @@ class AutonomousRig:
         return sent
 
 
+    def _scaled_tangential(self, target: np.ndarray) -> np.ndarray:
+        """The command with the tip force in the paper's plane that its torques stand for scaled (the normal part,
+        the press, as predicted)."""
+        shaped = self._shaped
+        shaped[:] = target
+        jt = jacobian(target[0::3]).T  # τ = Jᵀ·f
+        try:
+            force = np.linalg.solve(jt, target[2::3])
+        except np.linalg.LinAlgError:  # a singular pose (the watchdog has checked the range): as predicted
+            return shaped
+        force[:2] *= self._tangential_scale
+        shaped[2::3] = jt @ force
+        return shaped
+
+
 def run_autonomous(policy, scene: SceneConfig, gains: Gains, q0: np.ndarray, duration_s: float,
                    perturbation: Perturbation = Perturbation(), rng: np.random.Generator | None = None,
-                   interpolate: bool = True, horizontal_lag_ms: float = 0.0) -> tuple[dict, str | None]:
+                   interpolate: bool = True, horizontal_lag_ms: float = 0.0,
+                   tangential_force_scale: float = 1.0) -> tuple[dict, str | None]:
     """Returns the 1 kHz recording and the watchdog's reason to stop (None when the run finished)."""
     ticks = int(round(duration_s * 1000))
-    auto = AutonomousRig(scene, gains, q0, ticks, perturbation, rng, interpolate, horizontal_lag_ms)
+    auto = AutonomousRig(scene, gains, q0, ticks, perturbation, rng, interpolate, horizontal_lag_ms,
+                         tangential_force_scale)
     policy.reset()
     reason, t = None, 0
     while auto.ticks < ticks and reason is None:
