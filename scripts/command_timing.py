@@ -1,9 +1,11 @@
 """Demonstrations replayed as a policy sends its commands (the leader state of the next model period, interpolated
-over its 20 ms) with the tip's horizontal command lagging by each of --lags-ms (`bil eval --horizontal-lag-ms`):
-the ink's letters judged against the nominal template and against the operator's own strokes, and the ink's size
-against the leader's path (the least-squares scale about their centroids while the pen touches, 4 Hz low-passed).
+over its 20 ms) with the tip's horizontal command lagging by each of --lags-ms (`bil eval --horizontal-lag-ms`)
+and, without a lag, the commanded torque's tip force in the paper's plane scaled by each of --tangential-force-scales
+(`bil eval --tangential-force-scale`): the ink's letters judged against the nominal template and against the
+operator's own strokes, and the ink's size against the leader's path (the least-squares scale about their centroids
+while the pen touches, 4 Hz low-passed).
 
-    python scripts/command_timing.py DATASET [--episodes 0,4,8] [--lags-ms 0,20,40,60]
+    python scripts/command_timing.py DATASET [--episodes 0,4,8] [--lags-ms 0,20,40,60] [--tangential-force-scales 0.7,0]
 """
 
 import argparse
@@ -37,6 +39,7 @@ def main() -> None:
     ap.add_argument("dataset", help="a simulated writing dataset (bil collect)")
     ap.add_argument("--episodes", default="0", help="episode indices, e.g. 0,4,8")
     ap.add_argument("--lags-ms", default="0,20,40,60")
+    ap.add_argument("--tangential-force-scales", default="", help="e.g. 0.5,0.7,0 (default: none)")
     args = ap.parse_args()
     episodes, gains = load_dataset(args.dataset), preset("sim")
     for i in (int(e) for e in args.episodes.split(",")):
@@ -49,10 +52,13 @@ def main() -> None:
         leader_tip = forward(ep.leader[:, 0::3])
         rows = [("recorded", {"tip_pos_m": np.asarray(ep.sim["tip_pos"]),
                               "normal_force_n": np.asarray(ep.sim["normal_force"]).reshape(-1)})]
-        for lag in (float(x) for x in args.lags_ms.split(",")):
+        shapes = [(f"lag {x} ms", {"horizontal_lag_ms": float(x)}) for x in args.lags_ms.split(",") if x] + \
+            [(f"tangential x{x}", {"tangential_force_scale": float(x)})
+             for x in args.tangential_force_scales.split(",") if x]
+        for label, shape in shapes:
             arrays, reason = run_autonomous(OraclePolicy(ep.leader), SceneConfig(**ep.meta["condition"]), gains,
-                                            ep.view("follower", "pos")[0], ep.duration_s, horizontal_lag_ms=lag)
-            rows.append((f"lag {lag:g} ms" + (f" ({reason})" if reason else ""), arrays))
+                                            ep.view("follower", "pos")[0], ep.duration_s, **shape)
+            rows.append((label + (f" ({reason})" if reason else ""), arrays))
         print(f"episode {i} at {ep.meta['condition']}:")
         for label, arrays in rows:
             n = min(len(arrays["normal_force_n"]), len(leader_tip))
