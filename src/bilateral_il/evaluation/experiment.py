@@ -691,7 +691,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                                   f"expected some of {', '.join(m.key for m in methods)}")
         methods = [m for m in methods if m.key in only]
     for r in recipes or ():
-        recipe(r)
+        if recipe(r).tangential_force_scale != 1.0 and experiment.kind != "write":
+            raise ExperimentError(f"--recipes {r!r}: tangential-force is for writing on the level paper; {name} wipes")
     if lower_from is not None:  # a reused run: only what changes at run time can vary
         if not all(recipe(r).run_time_only for r in recipes or ()):
             raise ExperimentError("--lower-from reuses a trained run: only run-time recipes apply ("

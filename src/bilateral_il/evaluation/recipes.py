@@ -44,6 +44,9 @@ class Recipe:
     goal_floor_mm: float | None = None
     """Run time: while the pen touches, a Proposed I lower layer's goal lies at most this far under the tip (`bil
     eval --goal-floor-mm`); the other methods, whose goals are not follower states or who have none, run without."""
+    tangential_force_scale: float = 1.0
+    """Run time, writing: the tip force in the paper's plane that the predicted torque stands for, times this (`bil
+    eval --tangential-force-scale`)."""
     dagger_rounds: int = 0
     """After training, `bil dagger` rounds on a hierarchy's upper layer (4 rollouts per trained condition and 100
     epochs each, clock labels)."""
@@ -77,7 +80,7 @@ class Recipe:
         return hand_overrides(self.rest_s, self.first_descent_mm_s)
 
 
-RUN_TIME_FIELDS = ("interpolate", "upper_measure_every", "horizontal_lag_ms", "goal_floor_mm")
+RUN_TIME_FIELDS = ("interpolate", "upper_measure_every", "horizontal_lag_ms", "goal_floor_mm", "tangential_force_scale")
 """The Recipe fields that act only when the trained model runs."""
 
 RECIPES = {
@@ -100,6 +103,9 @@ RECIPES = {
                              "prediction"),
     "measure-every-5": Recipe(upper_measure_every=5, note="run time: the upper layer reads the measured state at "
                               "every 5th refresh"),
+    # the force that moved both arms in teleoperation pushes the follower alone past its command
+    "tangential-force": Recipe(tangential_force_scale=0.85, note="run time, writing: the predicted tip force in the "
+                               "paper's plane at 0.85x, the press as predicted"),
     # as in the demonstrations: no slide as the pen lands
     "goal-floor": Recipe(goal_floor_mm=0.5, note="run time, Proposed I: the goal at most 0.5 mm under the "
                          "touching pen"),
@@ -193,6 +199,7 @@ def recipe(name: str) -> Recipe:
                      horizontal_lag_ms=max(out.horizontal_lag_ms, r.horizontal_lag_ms),
                      upper_measure_every=max(out.upper_measure_every, r.upper_measure_every),
                      goal_floor_mm=r.goal_floor_mm if r.goal_floor_mm is not None else out.goal_floor_mm,
+                     tangential_force_scale=out.tangential_force_scale * r.tangential_force_scale,
                      dagger_rounds=max(out.dagger_rounds, r.dagger_rounds),
                      upper_candidates=max(out.upper_candidates, r.upper_candidates),
                      upper_epoch_scale=out.upper_epoch_scale * r.upper_epoch_scale,
