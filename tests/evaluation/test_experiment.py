@@ -113,9 +113,6 @@ def test_unknown_methods_and_recipes_are_refused_before_any_work(tmp_path, capsy
     assert main(["experiment", "wipe", "--recipes", "paper,tangential-force", "--out", str(tmp_path / "c")]) == 2
     assert "tangential-force is for writing" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
-    shaped = recipe("upper-ar1+tangential-force+goal-floor")  # its run is the one of upper-ar1
-    assert not shaped.run_time_only and recipe("tangential-force+goal-floor").run_time_only
-    assert shaped.run_time("prop1")["tangential_force_scale"] == 0.85
 
 
 def test_recipe_settings_scale_a_hierarchys_epochs():

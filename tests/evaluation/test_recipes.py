@@ -24,7 +24,10 @@ def test_recipes_combine():
     assert recipe("paper").horizontal_lag_ms == 0.0
     # what evaluate takes, by its own names; the goal floor only under Proposed I, whose goals are follower states
     assert lag.run_time("prop1") == {"interpolate": True, "upper_measure_every": 1, "horizontal_lag_ms": 40.0,
-                                     "goal_floor_mm": 0.5}
+                                     "goal_floor_mm": 0.5, "tangential_force_scale": 1.0}
+    shaped = recipe("upper-ar1+tangential-force+goal-floor")  # its run is the one of upper-ar1
+    assert not shaped.run_time_only and recipe("tangential-force+goal-floor").run_time_only
+    assert shaped.run_time("prop1")["tangential_force_scale"] == 0.85
     assert lag.run_time("lstm")["goal_floor_mm"] is None and lag.run_time("prop2")["horizontal_lag_ms"] == 40.0
     assert set(lag.run_time("prop1")) <= set(inspect.signature(evaluate).parameters)
     lower = recipe("lower-x4+lower-aw")
