@@ -27,7 +27,7 @@ TICKS_PER_STEP = 20  # 1 ms control under the 20 ms model period
 MAX_HORIZONTAL_LAG_MS = 100.0  # five model periods (replayed demonstrations write at the command's size at 40)
 SATURATION_LIMIT_S = 1.0  # spec §5.2: warn if |τ^m| stays at the limit for more than 1 s; here the run ends
 JOINT_RANGE_MARGIN_RAD = 0.05  # commands a little beyond the range are still the model's business
-MAX_TANGENTIAL_FORCE_SCALE = 2.0
+MAX_TANGENTIAL_FORCE_SCALE = 2.0  # 0 drops the predicted drag, 1 is the paper; a bound on the knob, not a measured limit
 
 
 def check_horizontal_lag(horizontal_lag_ms: float) -> None:
@@ -35,10 +35,10 @@ def check_horizontal_lag(horizontal_lag_ms: float) -> None:
         raise ValueError(f"horizontal_lag_ms must lie in [0, {MAX_HORIZONTAL_LAG_MS:g}], got {horizontal_lag_ms}")
 
 
-def check_tangential_force_scale(scale: float, scene: SceneConfig | None = None) -> None:
+def check_tangential_force_scale(scale: float, scene: SceneConfig) -> None:
     if not 0.0 <= scale <= MAX_TANGENTIAL_FORCE_SCALE:
         raise ValueError(f"tangential_force_scale must lie in [0, {MAX_TANGENTIAL_FORCE_SCALE:g}], got {scale}")
-    if scale != 1.0 and scene is not None and scene.tool != "pen":
+    if scale != 1.0 and scene.tool != "pen":
         raise ValueError("tangential_force_scale is for writing on the level paper; the tilted board keeps 1")
 
 
@@ -146,7 +146,6 @@ class AutonomousRig:
         except ValueError:  # out of reach (the watchdog has checked the prediction): send the prediction
             pass
         return sent
-
 
     def _scaled_tangential(self, target: np.ndarray) -> np.ndarray:
         """The command with the tip force in the paper's plane that its torques stand for scaled (the normal part,
