@@ -27,7 +27,7 @@ TICKS_PER_STEP = 20  # 1 ms control under the 20 ms model period
 MAX_HORIZONTAL_LAG_MS = 100.0  # five model periods (replayed demonstrations write at the command's size at 40)
 SATURATION_LIMIT_S = 1.0  # spec §5.2: warn if |τ^m| stays at the limit for more than 1 s; here the run ends
 JOINT_RANGE_MARGIN_RAD = 0.05  # commands a little beyond the range are still the model's business
-MAX_TANGENTIAL_FORCE_SCALE = 2.0  # 0 drops the predicted drag, 1 is the paper; a bound on the knob, not a measured limit
+MAX_TANGENTIAL_FORCE_SCALE = 2.0  # 0 drops the predicted drag, 1 is the paper; a bound, not a measured limit
 
 
 def check_horizontal_lag(horizontal_lag_ms: float) -> None:
