@@ -2,7 +2,7 @@
 experiment` run (every member of a lower ensemble; the same data, settings and seeds: the same weights, epoch by
 epoch) with a checkpoint every few epochs and no time budget, beside a copy of the run's upper layers, then evaluate
 every checkpoint on the same trials, at each upper-layer epoch asked for, under `bil experiment`'s run-time rows
-(RUN_TIME_ROWS: the goal floor, and the goal floor with the horizontal lag).
+(RUN_TIME_ROWS: the goal floor with the horizontal lag, and with the tangential force scale).
 
     python scripts/lower_epochs.py out/write-b-quick-lag "prop1-f2fl+upper-ar1+...+upper-e75" out/lower-epochs \
         --upper-checkpoints 300,180
@@ -21,8 +21,7 @@ import torch
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.experiment import RUN_TIME_ROWS
-from bilateral_il.evaluation.recipes import recipe
+from bilateral_il.evaluation.recipes import RUN_TIME_ROWS, recipe
 from bilateral_il.memory import keep_freed_memory
 from bilateral_il.training.runs import layer_dirs, train_run
 

@@ -552,7 +552,7 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .evaluation.recipes import FOUND_RECIPE, recipes_help  # no torch or MuJoCo: help stays quick
+    from .evaluation.recipes import FOUND_RECIPE, RUN_TIME_ROWS, recipes_help  # no torch or MuJoCo: help stays quick
 
     p = _Parser(
         prog="bil",
@@ -972,7 +972,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--recipes", default=None, metavar="R,R,...",
                     help=("run each method under each of these recipes (the ablation; default: every method under "
                           f"paper, and in the writing experiments the hierarchies also under {FOUND_RECIPE}, the best "
-                          "found so far, and Proposed I under it +goal-floor and +goal-floor+horizontal-lag): "
+                          f"found so far, and Proposed I under it +{' and +'.join(RUN_TIME_ROWS)}): "
                           f"{recipes_help()}; or combinations such as upper-noise+measure-every-5; results are keyed "
                           "<method>+<recipe>").replace("%", "%%"))
     ex.add_argument("--jobs", type=_positive_int, default=2,

@@ -42,19 +42,18 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     first = run_experiment("write-b", TINY, out, seed=3, progress=False)
     results = json.loads((out / "results.json").read_text())
     found = f"prop1-f2fl+{FOUND_RECIPE}"  # the hierarchy also under the best recipe found, and with the goal floor
-    floor, lag = f"{found}+goal-floor", f"{found}+goal-floor+horizontal-lag"
-    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, floor, lag}
+    lag, force = f"{found}+goal-floor+horizontal-lag", f"{found}+goal-floor+tangential-force"
+    assert set(results["methods"]) == {"prop1-f2fl", "lstm-f2fl-ar1", "lstm-f2fl-ar20", "cwrnn-f2fl", found, lag, force}
     for key, m in results["methods"].items():
         assert set(m["success_rate"]) == {"20", "35", "45", "60", "70"}, key
         assert all(0.0 <= r <= 1.0 for r in m["success_rate"].values())
-        run = found if key in (floor, lag) else key  # run time only: the recipe's run, evaluated again
+        run = found if key in (lag, force) else key  # run time only: the recipe's run, evaluated again
         assert m["train_seconds"] > 0 and (out / "runs" / run / "config.json").exists()
         assert m["run_dir"] == str(out / "runs" / run)
-    floor_eval = json.loads((out / "eval" / floor / "eval_info.json").read_text())
-    assert (floor_eval["goal_floor_mm"], floor_eval["horizontal_lag_ms"]) == (0.5, 0.0)
-    assert floor_eval["run"] == str(out / "runs" / found)
-    lag_eval = json.loads((out / "eval" / lag / "eval_info.json").read_text())
-    assert (lag_eval["goal_floor_mm"], lag_eval["horizontal_lag_ms"], lag_eval["run"]) == (0.5, 40.0, floor_eval["run"])
+    for key, lag_ms, scale in ((lag, 40.0, 1.0), (force, 0.0, 0.85)):
+        info = json.loads((out / "eval" / key / "eval_info.json").read_text())
+        assert (info["goal_floor_mm"], info["horizontal_lag_ms"], info["tangential_force_scale"]) == (0.5, lag_ms, scale)
+        assert info["run"] == str(out / "runs" / found)
     settings = results["methods"][found]["settings"]  # the later parts of a combination win (upper-angle-noise ...)
     assert (settings["upper_input_noise"], settings["upper_velocity_noise"], settings["upper_torque_noise"]) == \
         (0.05, 0.2, 0.2)
@@ -69,11 +68,12 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
     assert "| prop1-f2fl |" in report and "35 mm*" in report
-    assert "| prop1-f2fl+R+goal-floor |" in report and f"`{FOUND_RECIPE}`" in report  # the legend spells R out
+    assert "| prop1-f2fl+R+goal-floor+tangential-force |" in report
+    assert f"`{FOUND_RECIPE}`" in report  # the legend spells R out
     assert "## Autoregressive number" in report and "AR 20 " in report
     assert "## The hierarchies against MTRNN and CW-RNN" in report and "Training time against cwrnn-f2fl" in report
     assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
-    assert any(p.name.startswith("ink-prop1-f2fl+R+goal-floor-") for p in (out / "figures").iterdir())
+    assert any(p.name.startswith("ink-prop1-f2fl+R+goal-floor+tangential-force-") for p in (out / "figures").iterdir())
     assert (out / "figures" / "loss-prop1-f2fl-upper.png").exists()
     mtimes = {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")}
     second = run_experiment("write-b", TINY, out, seed=3, progress=False)  # resumes: nothing trained again
@@ -461,11 +461,13 @@ def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp
         load = lambda run: torch.load(run / lower / "checkpoints" / "epoch-000001.pt", weights_only=False)["model"]  # noqa: E731
         retrained, original = load(tmp_path / "sweep" / "run"), load(out / "runs" / key)
         assert all(torch.equal(retrained[k], original[k]) for k in original)  # stopped early: the run's weights then
-    for row in ("goal-floor", "goal-floor+horizontal-lag"):
+    for row in ("goal-floor+tangential-force", "goal-floor+horizontal-lag"):
         info = json.loads((tmp_path / "sweep" / f"eval-ulast-{row}" / "eval_info.json").read_text())
         passed = sum(e["success"] for e in info["per_episode"] if e["condition"]["paper_height_mm"] == 45.0)
         assert sorted({e["checkpoint"] for e in info["per_episode"]}) == [1]
-        assert (info["goal_floor_mm"], info["horizontal_lag_ms"]) == (0.5, 40.0 if "lag" in row else 0.0)
+        lag = "lag" in row
+        assert (info["goal_floor_mm"], info["horizontal_lag_ms"], info["tangential_force_scale"]) == \
+            (0.5, 40.0 if lag else 0.0, 1.0 if lag else 0.85)
         assert f"upper epoch last, {row}: trials passed of 1 per lower epoch" in r.stdout
     assert f"trained heights {passed} of 1, held out" in r.stdout.split("horizontal-lag:")[1]
 

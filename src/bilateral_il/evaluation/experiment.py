@@ -41,7 +41,7 @@ from ..operator.collect import collect, default_repetitions
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
 from .evaluate import condition_key, demonstration_failure, evaluate
-from .recipes import FOUND_RECIPE, RECIPES, ExperimentError, Recipe, recipe
+from .recipes import FOUND_RECIPE, RECIPES, RUN_TIME_ROWS, ExperimentError, Recipe, recipe
 from .select import select_upper
 
 TRAINED = {"write": (70.0, 45.0, 20.0), "wipe": (0.0, 10.0, 20.0)}
@@ -199,9 +199,6 @@ class Experiment:
 
 SELECTION_TRIALS = 3
 """Rollouts per trained condition that score each candidate upper layer of `upper-select`."""
-
-RUN_TIME_ROWS = ("goal-floor", "goal-floor+horizontal-lag")
-"""What Proposed I under the found recipe is evaluated again with by default (run time only)."""
 
 EXPERIMENTS = {
     "write-b": Experiment("write-b", "write", "B", "B", (5, 1), FOUND_RECIPE, quick_trials=10),
@@ -718,8 +715,8 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
     key = "paper_height_mm" if experiment.kind == "write" else "tilt_deg"
     conditions = [{key: c} for c in sorted(trained + held_out)]
     found = experiment.found_recipe
-    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor, with
-    # and without the horizontal lag (run time only: the same run, evaluated again)
+    # by default the hierarchies also run under the recipe found, and Proposed I under it with the goal floor and
+    # the horizontal lag or the tangential force scale (run time only: the same run, evaluated again)
     pairs = [(r, m) for r in recipes for m in methods] if recipes is not None else \
         [("paper", m) for m in methods] + [(found, m) for m in methods if m.model in HIERARCHIES and found] + \
         [(f"{found}+{extra}", m) for extra in RUN_TIME_ROWS for m in methods if m.model == "prop1" and found]

@@ -171,15 +171,19 @@ RECIPES = {
 FOUND_RECIPE = "upper-ar1+upper-b8+upper-noise+lower-x4+lower-aw+upper-shift+long-rest+lower-noise+upper-ens4+upper-e45" \
     "+upper-angle-noise+upper-shift-descent+upper-shift-fine+upper-shift-plane+lower-e80+lower-ens2"
 """Issue 6's best departure for writing so far (measured: the ablation in the README), run beside the paper's recipe
-for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with the run-time
-`goal-floor`, and with `goal-floor+horizontal-lag`: the lag lifted the quick preset's runs but not the standard
-preset's). Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
+for the hierarchies of the writing experiments when --recipes is not given (Proposed I also with RUN_TIME_ROWS).
+Its epochs fit the quick preset's 300 s per layer here, so that its numbers do not hang on the machine's
 speed. The upper layers' small angle noise and height shifts 6 mm apart, from the hover pose and along the paper, are
 what the standard preset's four B's a trial need (K's parts in docs/closed-loop.md).
 Wiping runs the paper's recipe alone: it wiped 40 of 50 trials without a training budget (20 of 50 on a later
 machine), the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations of the long
 wiping episodes do not fit the quick preset."""
 
+
+RUN_TIME_ROWS = ("goal-floor+horizontal-lag", "goal-floor+tangential-force")
+"""What Proposed I under the found recipe is evaluated again with by default (run time only: the same run): two
+ways of drawing the follower's letters at the size commanded. The floor alone, a row until session 37, changed
+little; the lag lifted the quick preset's runs but not the standard preset's."""
 
 def recipe(name: str) -> Recipe:
     """A recipe by name; `a+b` combines recipes a and b."""
