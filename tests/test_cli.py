@@ -30,6 +30,13 @@ def test_experiment_help_lists_every_recipe_and_the_default():
     assert not missing, f"--recipes help lacks {missing}"
 
 
+def test_experiment_reads_r_as_the_found_recipe(tmp_path):
+    # refused before any work: wiping takes no tangential force scale; an unexpanded R would be an unknown recipe
+    r = bil("experiment", "wipe", "--recipes", "R+tangential-force", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "+tangential-force': tangential-force is for writing" in r.stderr
+    assert not (tmp_path / "x").exists()
+
+
 def test_demo_writes_png_and_json(tmp_path, capsys):
     assert main(["demo", "--text", "L", "--paper-height-mm", "45", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "ink.png").read_bytes()[:4] == b"\x89PNG"

@@ -500,6 +500,7 @@ def cmd_sim_check(args) -> int:
 
 def cmd_experiment(args) -> int:
     from .evaluation.experiment import ExperimentError, run_experiment
+    from .evaluation.recipes import spelled_out
     from .runtime.policy import PolicyError
     from .training import RunError
 
@@ -514,7 +515,7 @@ def cmd_experiment(args) -> int:
         summary = run_experiment(args.experiment, args.preset, Path(args.out), args.seed, args.force, not args.quiet,
                                  args.gains, args.lower_from and Path(args.lower_from), args.tune,
                                  args.methods.split(",") if args.methods else None,
-                                 args.recipes.split(",") if args.recipes else None,
+                                 [spelled_out(r) for r in args.recipes.split(",")] if args.recipes else None,
                                  args.trials, args.train_budget_s, args.epochs, workers=args.jobs,
                                  letters=args.letters)
     except (ExperimentError, RunError, PolicyError) as e:
@@ -973,8 +974,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=("run each method under each of these recipes (the ablation; default: every method under "
                           f"paper, and in the writing experiments the hierarchies also under {FOUND_RECIPE}, the best "
                           f"found so far, and Proposed I under it +{' and +'.join(RUN_TIME_ROWS)}): "
-                          f"{recipes_help()}; or combinations such as upper-noise+measure-every-5; results are keyed "
-                          "<method>+<recipe>").replace("%", "%%"))
+                          f"{recipes_help()}; or combinations such as upper-noise+measure-every-5, R+goal-floor (R: the "
+                          "found recipe, as the reports write it); results are keyed <method>+<recipe>").replace("%", "%%"))
     ex.add_argument("--jobs", type=_positive_int, default=2,
                     help="train and evaluate this many runs or layers at once (a hierarchy's lower layer and "
                          "each upper layer apart; a method is evaluated once trained), each on its own process with "

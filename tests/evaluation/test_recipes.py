@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from bilateral_il.evaluation.evaluate import evaluate
-from bilateral_il.evaluation.recipes import FOUND_RECIPE, RECIPES, ExperimentError, Recipe, recipe, recipes_help
+from bilateral_il.evaluation.recipes import (FOUND_RECIPE, RECIPES, ExperimentError, Recipe, recipe, recipes_help,
+                                             spelled_out)
 
 
 def test_recipes_combine():
@@ -72,3 +73,11 @@ def test_the_recipes_load_without_torch_or_mujoco_and_name_themselves_in_the_hel
     text = recipes_help()
     assert all(name in text for name in RECIPES) and "upper-ens4 (4 upper layers, their goals averaged)" in text
     assert RECIPES["paper"] == Recipe(note="another") and RECIPES["hold"].run_time_only  # a note is no setting
+
+
+def test_r_stands_for_the_found_recipe_as_the_reports_write_it():
+    assert spelled_out("R+goal-floor") == FOUND_RECIPE + "+goal-floor"
+    assert spelled_out("paper") == "paper" and spelled_out("upper-noise+R") == "upper-noise+" + FOUND_RECIPE
+    assert spelled_out("R-less") == "R-less"  # only a whole part is R
+    with pytest.raises(ExperimentError, match="'R-less'"):
+        recipe(spelled_out("R-less"))
