@@ -179,15 +179,16 @@ Wiping runs the paper's recipe alone: it wiped 40 of 50 trials without a trainin
 machine), the writing recipe's height shifts and rest are about the pen, and its 4x demonstrations of the long
 wiping episodes do not fit the quick preset."""
 
-
 RUN_TIME_ROWS = ("goal-floor+horizontal-lag", "goal-floor+tangential-force")
 """What Proposed I under the found recipe is evaluated again with by default (run time only: the same run): two
 ways of drawing the follower's letters at the size commanded. The floor alone, a row until session 37, changed
 little; the lag lifted the quick preset's runs but not the standard preset's."""
 
+
 def spelled_out(name: str) -> str:
     """A recipe name with R, the found recipe's name in reports, written out (results are keyed by the full name)."""
     return "+".join(FOUND_RECIPE if part == "R" else part for part in name.split("+"))
+
 
 def recipe(name: str) -> Recipe:
     """A recipe by name; `a+b` combines recipes a and b."""
