@@ -469,7 +469,8 @@ def test_lower_epochs_script_retrains_the_runs_weights_and_counts_each_epoch(tmp
         assert (info["goal_floor_mm"], info["horizontal_lag_ms"], info["tangential_force_scale"]) == \
             (0.5, 40.0 if lag else 0.0, 1.0 if lag else 0.85)
         assert f"upper epoch last, {row}: trials passed of 1 per lower epoch" in r.stdout
-    assert f"trained heights {passed} of 1, held out" in r.stdout.split("horizontal-lag:")[1]
+    lag_part = r.stdout.split("horizontal-lag:")[1].split("tangential-force:")[0]  # the lag row's lines alone
+    assert f"trained heights {passed} of 1, held out" in lag_part
 
 
 def test_a_lower_layer_on_more_demonstrations_and_a_paper_sized_flat_model_are_big():
