@@ -394,6 +394,8 @@ def cmd_eval(args) -> int:
     from .runtime.policy import PolicyError
     from .sim import PAPER_HEIGHT_RANGE_MM, TILT_RANGE_DEG, check_range
 
+    if args.rejudge:
+        return _rejudge(Path(args.run), Path(args.out))
     if (args.heights is None) == (args.tilts is None):
         raise UsageError("give exactly one of --heights MM,... and --tilts DEG,...")
     if not 0.0 <= args.horizontal_lag_ms <= MAX_HORIZONTAL_LAG_MS:
@@ -429,10 +431,27 @@ def cmd_eval(args) -> int:
                           tangential_force_scale=args.tangential_force_scale)
     except PolicyError as e:
         raise UsageError(str(e)) from None
+    _print_evaluation(result)
+    return 0
+
+
+def _rejudge(run: Path, out: Path) -> int:
+    from .evaluation.evaluate import rejudge
+    from .runtime.policy import PolicyError
+
+    if not (out / "eval_info.json").exists():
+        raise UsageError(f"{out}: no eval_info.json to judge again (bil eval RUN --out {out} writes one)")
+    try:
+        _print_evaluation(rejudge(run, out))
+    except PolicyError as e:
+        raise UsageError(str(e)) from None
+    return 0
+
+
+def _print_evaluation(result: dict) -> None:
     print(json.dumps({"aggregated": result["aggregated"],
                       "per_condition": {k: {kk: v[kk] for kk in ("success_rate", "trials")} for k, v in result["per_condition"].items()}},
                      indent=2))
-    return 0
 
 
 def cmd_dagger(args) -> int:
@@ -867,6 +886,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--gains", default="sim", choices=("sim", "paper", "stiff"),
                     help="the follower's gain preset in autonomous operation (default sim, as recorded; stiff: "
                          "deviation, omega_n 30 rad/s, the follower closer to the commanded path)")
+    ev.add_argument("--rejudge", action="store_true",
+                    help="run no trials: judge the ones already in --out again, from their saved traces, by this "
+                         "version of the judge (each trial's watchdog kept); rewrites eval_info.json and the figures")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--out", required=True)
     ev.add_argument("--force", action="store_true")

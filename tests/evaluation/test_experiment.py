@@ -12,6 +12,7 @@ from bilateral_il.evaluation.experiment import (EXPERIMENTS, NAME_MAX, PRESETS, 
                                                _machine, _path_name, preset_of, recipe_settings, run_experiment,
                                                selected_checkpoints)
 from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
+from bilateral_il.tasks import JUDGE_VERSION
 from bilateral_il.training.runs import RunError
 
 TINY = Preset(episodes_per_condition=1, letters=1, epochs=2, upper_epochs=3, checkpoint_every=1, trials=1,
@@ -71,6 +72,8 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert "| prop1-f2fl+R+goal-floor+tangential-force |" in report
     assert f"`{FOUND_RECIPE}`" in report  # the legend spells R out
     assert "## Autoregressive number" in report and "AR 20 " in report
+    sizes = results["methods"][found]["letter_size"]  # the scale error the judge bounds, where it fitted letters
+    assert all(0.0 < v for v in sizes.values()) and "median size against the template's" in report
     assert "## The hierarchies against MTRNN and CW-RNN" in report and "Training time against cwrnn-f2fl" in report
     assert any(p.name.startswith("ink-prop1-f2fl-") for p in (out / "figures").iterdir())
     assert any(p.name.startswith("ink-prop1-f2fl+R+goal-floor+tangential-force-") for p in (out / "figures").iterdir())
@@ -80,6 +83,16 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in (out / "runs").rglob("last.pt")} == mtimes
     assert {k: m["success_rate"] for k, m in second["methods"].items()} == \
         {k: m["success_rate"] for k, m in first["methods"].items()}
+    info_path = out / "eval" / "prop1-f2fl" / "eval_info.json"  # judged by an older judge: judged again, not run
+    info = json.loads(info_path.read_text())
+    older = {k: v for k, v in info.items() if k != "judge_version"}
+    older["per_episode"] = [e | {"success": not e["success"]} for e in info["per_episode"]]
+    info_path.write_text(json.dumps(older))
+    traces = {p: p.stat().st_mtime_ns for p in (out / "eval").rglob("*.parquet")}
+    third = run_experiment("write-b", TINY, out, seed=3, progress=False)
+    assert third["methods"]["prop1-f2fl"]["success_rate"] == first["methods"]["prop1-f2fl"]["success_rate"]
+    assert json.loads(info_path.read_text())["judge_version"] == JUDGE_VERSION
+    assert {p: p.stat().st_mtime_ns for p in (out / "eval").rglob("*.parquet")} == traces
     assert main(["experiment", "write-b", "--preset", "quick", "--out", str(out), "--quiet"]) == 2  # another request
 
 
@@ -546,11 +559,12 @@ def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when
     judged = {p: _judged_texts(EXPERIMENTS["write-abc"], PRESETS[p]) for p in PRESETS}
     assert judged == {"quick": (1, None), "standard": (3, 1), "paper": (3, 1)}  # quick's files hold one ABC
     assert _judged_texts(EXPERIMENTS["write-b"], PRESETS["paper"]) == (4, None)
-    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": None}))
-    assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None  # judged on all 3 ABC's
-    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}}))  # written before judged_texts
-    assert _evaluated(tmp_path, None) is not None and _evaluated(tmp_path, 1) is None
-    assert _evaluated(tmp_path / "none", None) is None
+    now = {"judge_version": JUDGE_VERSION}
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": None} | now))
+    assert _evaluated(tmp_path, tmp_path, None) is not None and _evaluated(tmp_path, tmp_path, 1) is None  # all 3 ABC's
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}} | now))  # written before judged_texts
+    assert _evaluated(tmp_path, tmp_path, None) is not None and _evaluated(tmp_path, tmp_path, 1) is None
+    assert _evaluated(tmp_path, tmp_path / "none", None) is None
     sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
     assert "its first ABC passes (the paper's task): it runs for that share of a demonstration file of 3" in sentence
     assert "letters table" in sentence and "half a text more" in sentence

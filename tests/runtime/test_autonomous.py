@@ -1,4 +1,5 @@
-"""Autonomous operation: the oracle through the policy interface, a frozen leader, the watchdog, bil eval."""
+"""Autonomous operation: the oracle through the policy interface, a frozen leader, the watchdog, bil eval and
+its judging again."""
 
 import json
 
@@ -12,6 +13,7 @@ from bilateral_il.operator import Task
 from bilateral_il.operator.collect import record_episode
 from bilateral_il.runtime.autonomous import Perturbation, run_autonomous
 from bilateral_il.runtime.policy import FrozenPolicy, OraclePolicy
+from bilateral_il.tasks import JUDGE_VERSION
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +78,28 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
                  str(tmp_path / "v"), "--quiet"]) == 0
     one = json.loads((tmp_path / "v" / "eval_info.json").read_text())
     assert one["judged_texts"] == 1 and one["per_episode"][0]["judge"]["letters_total"] == 1
+
+    # judged again from the saved traces: an evaluation of judge version 1 (no version written) comes back as judged
+    # now, with no trial run; a missing trace is named
+    judged = json.loads((out / "eval_info.json").read_text())
+    assert judged["judge_version"] == JUDGE_VERSION and judged["trials"] == 2
+    older = {k: v for k, v in judged.items() if k not in ("judge_version", "trials", "task")}
+    older["per_episode"] = [e | {"success": not e["success"], "judge": {}} for e in judged["per_episode"]]
+    (out / "eval_info.json").write_text(json.dumps(older))
+    traces = {p: p.stat().st_mtime_ns for p in (out / "episodes").iterdir()}
+    capsys.readouterr()
+    assert main(["eval", str(run), "--rejudge", "--out", str(out)]) == 0
+    again = json.loads((out / "eval_info.json").read_text())
+    assert json.loads(capsys.readouterr().out)["per_condition"]["35"]["trials"] == 4
+    assert [e["success"] for e in again["per_episode"]] == [e["success"] for e in judged["per_episode"]]
+    assert [e["judge"]["letters"] for e in again["per_episode"]] == [e["judge"]["letters"] for e in judged["per_episode"]]
+    assert again["per_condition"] == judged["per_condition"] and again["judge_version"] == JUDGE_VERSION
+    assert {p: p.stat().st_mtime_ns for p in (out / "episodes").iterdir()} == traces
+    (out / "episodes" / "35-trial01-epoch2.parquet").unlink()
+    assert main(["eval", str(run), "--rejudge", "--out", str(out)]) == 2
+    assert "35-trial01-epoch2.parquet: a trial's trace is missing" in capsys.readouterr().err
+    assert main(["eval", str(run), "--rejudge", "--out", str(tmp_path / "none")]) == 2
+    assert "none: no eval_info.json to judge again" in capsys.readouterr().err
 
 
 def test_horizontal_lag_sends_the_earlier_prediction_s_place_at_the_present_height():

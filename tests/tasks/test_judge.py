@@ -1,11 +1,12 @@
-"""The ink judge: pen-down segments, bounces, shape after translation, per-letter verdicts."""
+"""The ink judge: pen-down segments, bounces, shape after translation and size, per-letter verdicts."""
 
 import numpy as np
 import pytest
 
 from bilateral_il.operator import OperatorStyle
 from bilateral_il.operator.plan import writing_letters
-from bilateral_il.tasks import BOUNCE_MAX_S, best_translation, contact_runs, frechet, hausdorff, judge_letters, resample
+from bilateral_il.tasks import (BOUNCE_MAX_S, SIZE_RANGE, best_fit, contact_runs, frechet, hausdorff, judge_letters,
+                                resample)
 
 
 def test_contact_runs_merge_bounces_and_invisible_gaps():
@@ -34,17 +35,26 @@ def test_distances_by_hand():
     assert frechet(a, a[::-1]) == pytest.approx(1.0)  # Fréchet respects direction, Hausdorff does not
     assert hausdorff(a, a[::-1]) == 0.0
     square = resample(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], float), 0.01)
-    d, h = best_translation(square + [0.3, -0.2], square)
-    np.testing.assert_allclose(d, [-0.3, 0.2], atol=2e-3)
-    assert h < 0.01
+    fit = best_fit(square + [0.3, -0.2], square)
+    np.testing.assert_allclose(fit.offset, [-0.3, 0.2], atol=2e-3)
+    assert fit.size == pytest.approx(1.0, abs=2e-3) and fit.distance < 0.01
+    # drawn 20 % large about (3, 1): laid back onto the template by 1 / 1.2 about its centroid (0.5, 0.5 moved)
+    large = 1.2 * (square - 0.5) + 0.5 + [3.0, 1.0]
+    fit = best_fit(large, square)
+    assert fit.size == pytest.approx(1.2, abs=2e-3) and fit.distance < 0.01
+    np.testing.assert_allclose(fit.offset, [-3.0, -1.0], atol=5e-3)
+    np.testing.assert_allclose(fit.apply(large), square, atol=0.01)
 
 
-def _ink_from_template(letters, offset=(0.0, 0.0), drop=None):
+def _ink_from_template(letters, offset=(0.0, 0.0), drop=None, size=1.0):
     """A perfect pen: each template stroke drawn at 1 kHz on the paper (w = 0), lifted 8 mm for 0.3 s between
-    strokes; `drop` lifts it 1 mm for 30 ms in the middle of that stroke."""
+    strokes; `drop` lifts it 1 mm for 30 ms in the middle of that stroke; `size` draws each letter that much larger
+    about its centroid."""
     uvw, fn = [], []
     for _, strokes in letters:
+        centre = np.concatenate(strokes).mean(0)
         for k, s in enumerate(strokes):
+            s = centre + size * (s - centre)
             pts = np.column_stack([resample(s, 0.0001) + offset, np.zeros(len(resample(s, 0.0001)))])
             down = np.ones(len(pts))
             if drop is not None and drop == k:
@@ -64,6 +74,21 @@ def test_perfect_ink_passes_and_offset_is_reported():
     assert [j.success for j in judged] == [True, True]  # B written twice is judged twice
     assert judged[0].hausdorff_mm < 0.5
     np.testing.assert_allclose(judged[0].offset_mm, (4.0, -2.0), atol=0.3)
+    assert judged[0].size == pytest.approx(1.0, abs=0.01)
+
+
+def test_size_is_fitted_and_bounded():
+    """A B written 15 % large is the same B (the demonstrations reach 1.22x); 1.5x or 0.6x is not."""
+    letters = writing_letters("B", 1, OperatorStyle())
+    uv, fn = _ink_from_template(letters, size=1.15)
+    j = judge_letters(uv, fn, letters)[0]
+    assert j.success and j.size == pytest.approx(1.15, abs=0.01) and j.hausdorff_mm < 0.5
+    np.testing.assert_allclose(j.length_ratios, 1.0, atol=0.03)  # against the template's at its size, not 1.15
+    for size in (1.5, 0.6):
+        assert not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]
+        j = judge_letters(*_ink_from_template(letters, size=size), letters)[0]
+        assert not j.success and j.reasons == [f"drawn at {size:.2f}x the template's size, outside "
+                                               f"{SIZE_RANGE[0]}-{SIZE_RANGE[1]}x"]
 
 
 def test_broken_stroke_and_missing_bump_fail():
@@ -75,6 +100,10 @@ def test_broken_stroke_and_missing_bump_fail():
     uv, fn = _ink_from_template(missing)
     j = judge_letters(uv, fn, letters)[0]
     assert not j.success and j.segments == 2
+    # three segments, but the third is the upper bump again: no size or place lays it onto the B
+    upper_twice = [("B", [*letters[0][1][:2], letters[0][1][1]])]
+    j = judge_letters(*_ink_from_template(upper_twice), letters)[0]
+    assert not j.success and j.segments == 3 and j.hausdorff_mm > 5.0
 
 
 def test_a_gap_without_motion_is_invisible_but_a_return_to_the_same_point_is_not():

@@ -19,7 +19,7 @@ from ..operator.plan import WIPE_DIRECTIONS_DEG, writing_letters
 from ..runtime.autonomous import Perturbation, run_autonomous
 from ..runtime.policy import Policy, PolicyError
 from ..sim import forward, inverse
-from ..tasks import judge_wiping, judge_writing
+from ..tasks import JUDGE_VERSION, judge_wiping, judge_writing
 from .plots import ink_figure
 
 
@@ -124,11 +124,16 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
         info["duration_s"] * min(1.0, (judged_texts + TRIAL_MARGIN_TEXTS) / task.repetitions)
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, duration_s, Perturbation.sample(rng), rng,
                                     interpolate, horizontal_lag_ms, tangential_force_scale)
+    return task, arrays, strokes, reason, _verdict(task, arrays, strokes, reason, judged_texts)
+
+
+def _verdict(task: Task, arrays: dict, strokes: list[np.ndarray], watchdog: str | None, judged_texts: int | None) -> dict:
+    """The judge's verdict on a trial; a trial the watchdog stopped fails, with its reason first."""
     verdict = judge(task, arrays, strokes, judged_texts)
-    verdict["success"] = bool(verdict["success"] and reason is None)
-    if reason:
-        verdict["reasons"] = [f"watchdog: {reason}"] + verdict["reasons"]
-    return task, arrays, strokes, reason, verdict
+    verdict["success"] = bool(verdict["success"] and watchdog is None)
+    if watchdog:
+        verdict["reasons"] = [f"watchdog: {watchdog}"] + verdict["reasons"]
+    return verdict
 
 
 def _deciding_part(arrays: dict, strokes: list[np.ndarray], verdict: dict):
@@ -149,6 +154,19 @@ def _write_trace(path: Path, arrays: dict, strokes: list[np.ndarray], meta: dict
                                            "meta": json.dumps(meta)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
+
+
+def _read_trace(path: Path) -> tuple[dict, list[np.ndarray]]:
+    """What _write_trace wrote that the judge and the ink figure read: (arrays, template strokes)."""
+    table = pq.read_table(path, columns=["tip_pos_m", "normal_force_n"])
+    strokes = [np.asarray(s) for s in json.loads(table.schema.metadata[b"strokes_m"])]
+    tip = table.column("tip_pos_m").combine_chunks()
+    return {"tip_pos_m": tip.flatten().to_numpy().reshape(-1, 3),
+            "normal_force_n": table.column("normal_force_n").to_numpy()}, strokes
+
+
+def _trace_name(condition: dict, k: int, checkpoint: int | None) -> str:
+    return f"{condition_key(condition)}-trial{k:02d}" + ("" if checkpoint is None else f"-epoch{checkpoint}") + ".parquet"
 
 
 def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
@@ -183,41 +201,82 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     for i, (ckpt, cond, k) in enumerate(bar):
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
-        task, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
-                                                       horizontal_lag_ms, judged_texts, tangential_force_scale)
-        success = verdict["success"]
-        successes += success
+        task_, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
+                                                        horizontal_lag_ms, judged_texts, tangential_force_scale)
+        successes += verdict["success"]
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
-                 "success": success, "watchdog": reason, "judge": verdict}
+                 "success": verdict["success"], "watchdog": reason, "judge": verdict}
         per_episode.append(entry)
-        name = f"{condition_key(cond)}-trial{k:02d}" + ("" if ckpt is None else f"-epoch{ckpt}")
-        _write_trace(out / "episodes" / f"{name}.parquet", arrays, strokes, {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
-        if judged_texts is not None:  # the figure shows what was judged: the deciding part and its templates
-            arrays, strokes = _deciding_part(arrays, strokes, verdict)
-        traces.setdefault(condition_key(cond), []).append((task, arrays, strokes, success))
+        _write_trace(out / "episodes" / _trace_name(cond, k, ckpt), arrays, strokes,
+                     {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
+        traces.setdefault(condition_key(cond), []).append((task_, arrays, strokes, verdict))
         bar.set_postfix(success=f"{successes}/{i + 1}")
-    per_condition = {}
-    for cond in conditions:
-        key = condition_key(cond)
-        rows = [e for e in per_episode if e["condition"] == cond]
-        per_condition[key] = {"success_rate": float(np.mean([e["success"] for e in rows])), "trials": len(rows),
-                              "condition": cond}
-        if len(checkpoints) > 1:  # the paper's tables: the share of checkpoints that succeed
-            per_condition[key]["per_checkpoint"] = {str(c): float(np.mean([e["success"] for e in rows if e["checkpoint"] == c]))
-                                                    for c in checkpoints}
-    for key, runs in traces.items():
-        task, arrays, strokes, _ = runs[0]
-        uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
-        fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
-        ok = sum(s for *_, s in runs)
-        judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} {unit})"
-        ink_figure(out / f"ink-{key}.png", uv, fn, strokes, f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")
-    result = {"per_episode": per_episode,
-              "aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
-              "per_condition": per_condition, "run": str(run), "checkpoints": list(checkpoints),
+    _ink_figures(out, run, traces, judged_texts)
+    result = {"per_episode": per_episode, **_summary(per_episode, conditions, checkpoints), "run": str(run),
+              "task": task, "trials": trials, "judge_version": JUDGE_VERSION, "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
               "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm, "judged_texts": judged_texts,
               "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms,
               "tangential_force_scale": tangential_force_scale, "gains": asdict(gains)}
     write_json(out / "eval_info.json", result)
     return result
+
+
+def rejudge(run: Path, out: Path, task: dict | None = None) -> dict:
+    """The evaluation in `out` (of `run`, with evaluate's `task`; None: the one it saved) judged again by this JUDGE_VERSION from its saved
+    traces, each trial's watchdog kept: what a change of the judge needs instead of running the trials again.
+    Rewrites eval_info.json and the ink figures."""
+    out = Path(out)
+    result = json.loads((out / "eval_info.json").read_text())
+    task = result.get("task") if task is None else task
+    info = run_task(run) | (task or {})
+    conditions = [v["condition"] for v in result["per_condition"].values()]
+    trials = result.get("trials") or next(iter(result["per_condition"].values()))["trials"] // len(result["checkpoints"])
+    traces: dict[str, list] = {}
+    for entry in result["per_episode"]:
+        path = out / "episodes" / _trace_name(entry["condition"], entry["seed"][1] % trials, entry["checkpoint"])
+        if not path.exists():
+            raise PolicyError(f"{path}: a trial's trace is missing, so {out} cannot be judged again; run its trials "
+                              "again instead")
+        arrays, strokes = _read_trace(path)
+        task_ = trial_task(info, entry["condition"])
+        entry["judge"] = _verdict(task_, arrays, strokes, entry["watchdog"], result["judged_texts"])
+        entry["success"] = entry["judge"]["success"]
+        traces.setdefault(condition_key(entry["condition"]), []).append((task_, arrays, strokes, entry["judge"]))
+    _ink_figures(out, run, traces, result["judged_texts"])
+    result |= _summary(result["per_episode"], conditions, result["checkpoints"]) | \
+        {"task": task, "trials": trials, "judge_version": JUDGE_VERSION}
+    write_json(out / "eval_info.json", result)
+    return result
+
+
+def _summary(per_episode: list[dict], conditions: list[dict], checkpoints: list) -> dict:
+    """eval_info's "aggregated" and "per_condition" (with more than one checkpoint, the paper's share of them that
+    succeed)."""
+    per_condition = {}
+    for cond in conditions:
+        rows = [e for e in per_episode if e["condition"] == cond]
+        per_condition[condition_key(cond)] = {"success_rate": float(np.mean([e["success"] for e in rows])),
+                                              "trials": len(rows), "condition": cond}
+        if len(checkpoints) > 1:
+            per_condition[condition_key(cond)]["per_checkpoint"] = {
+                str(c): float(np.mean([e["success"] for e in rows if e["checkpoint"] == c])) for c in checkpoints}
+    successes = sum(e["success"] for e in per_episode)
+    return {"aggregated": {"pc_success": 100.0 * successes / max(len(per_episode), 1), "n_episodes": len(per_episode)},
+            "per_condition": per_condition}
+
+
+def _ink_figures(out: Path, run: Path, traces: dict[str, list], judged_texts: int | None) -> None:
+    """ink-<condition>.png: every trial of a condition on one figure, titled with how many succeed. `traces`: per
+    condition, (task, arrays, strokes, verdict) of each trial; a trial judged on its first texts shows what was
+    judged, its deciding part and their templates."""
+    for key, runs in traces.items():
+        if judged_texts is not None:
+            runs = [(t, *_deciding_part(a, s, v), v) for t, a, s, v in runs]
+        task = runs[0][0]
+        uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
+        fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
+        ok = sum(v["success"] for *_, v in runs)
+        unit = "texts" if task.kind == "write" else "wipes"
+        judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} {unit})"
+        ink_figure(out / f"ink-{key}.png", uv, fn, runs[0][2], f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")

@@ -21,6 +21,7 @@ import os
 import platform
 import re
 import shutil
+import statistics
 import threading
 import time
 from collections import Counter
@@ -38,9 +39,10 @@ from ..io import atomic_path, write_json
 from ..memory import keep_freed_memory, release_freed_memory
 from ..operator import Task
 from ..operator.collect import collect, default_repetitions
+from ..tasks import JUDGE_VERSION, SIZE_RANGE
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
-from .evaluate import condition_key, demonstration_failure, evaluate
+from .evaluate import condition_key, demonstration_failure, evaluate, rejudge
 from .recipes import FOUND_RECIPE, RECIPES, RUN_TIME_ROWS, ExperimentError, Recipe, recipe
 from .select import select_upper
 
@@ -518,7 +520,7 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
     on_upper = preset.selection > 1 and trajectories is None and "upper" in _layers(run)
     selected, ckpts = _tested_checkpoints(run, preset, on_upper)
     if trajectories is None:
-        info = _evaluated(eval_dir, job.judged_texts) or \
+        info = _evaluated(run, eval_dir, job.judged_texts) or \
             evaluate(run, conditions, preset.trials, seed, eval_dir, gains, ckpts, progress=progress,
                      checkpoints_of="upper" if on_upper else "lower", judged_texts=job.judged_texts, **run_time)
         per_condition = info["per_condition"]
@@ -527,15 +529,15 @@ def _evaluate(job: _TrainJob, preset: Preset, conditions: list[dict], seed: int,
         for cond in conditions:
             trajectory, duration_s = trajectories[next(iter(cond.values()))]
             sub = eval_dir / condition_key(cond)
-            info = _evaluated(sub) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts,
-                                               drive_lower_with=trajectory, progress=progress,
-                                               task={"text": "XYZ", "repetitions": 1, "duration_s": duration_s},
-                                               **run_time)
+            xyz = {"text": "XYZ", "repetitions": 1, "duration_s": duration_s}
+            info = _evaluated(run, sub, task=xyz) or evaluate(run, [cond], preset.trials, seed, sub, gains, ckpts,
+                                                              drive_lower_with=trajectory, progress=progress,
+                                                              task=xyz, **run_time)
             per_condition.update(info["per_condition"])
     metrics = json.loads((_selected_layer(run) / "metrics.json").read_text())
     return {"success_rate": {k: v["success_rate"] for k, v in per_condition.items()},
             "paper_verdict": paper_verdict(per_condition),
-            "letter_success_rate": _letter_rates(eval_dir),
+            **_letter_figures(eval_dir),
             "trials": {k: v["trials"] for k, v in per_condition.items()}, "checkpoints": ckpts,
             "checkpoints_of": selected, "eval_dir": str(eval_dir)} | \
         {k: metrics[k] for k in ("val_loss", "hold_baseline_val_loss", "val_loss_free_running")}
@@ -874,18 +876,24 @@ def _cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _letter_rates(eval_dir: Path) -> dict:
-    """Per condition: the share of letters (or wiping directions) the judge passed, over all trials: a finer
-    measure of progress than whole-trial success."""
+def _letter_figures(eval_dir: Path) -> dict:
+    """Per condition, over all trials: the share of letters (or wiping directions) the judge passed, a finer
+    measure of progress than whole-trial success; and the deciding letters' median size against the template's,
+    the scale error the judge bounds (spec-bilateral-sim §8.1 point 4)."""
     counts: dict[str, list[int]] = {}
+    sizes: dict[str, list[float]] = {}
     for path in sorted(Path(eval_dir).rglob("eval_info.json")):
         for e in json.loads(path.read_text())["per_episode"]:
+            key = condition_key(e["condition"])
             ok, total = e["judge"].get("letters_ok"), e["judge"].get("letters_total")
             if total:
-                c = counts.setdefault(condition_key(e["condition"]), [0, 0])
+                c = counts.setdefault(key, [0, 0])
                 c[0] += ok
                 c[1] += total
-    return {k: ok / total for k, (ok, total) in counts.items()}
+            sizes.setdefault(key, []).extend(letter["size"] for letter in e["judge"].get("letters", [])
+                                             if letter["deciding"] and letter.get("size") is not None)
+    return {"letter_success_rate": {k: ok / total for k, (ok, total) in counts.items()},
+            "letter_size": {k: round(statistics.median(v), 3) for k, v in sizes.items() if v}}
 
 
 def _judged_texts(experiment: Experiment, preset: Preset) -> tuple[int, int | None]:
@@ -896,11 +904,14 @@ def _judged_texts(experiment: Experiment, preset: Preset) -> tuple[int, int | No
     return per_file, judged if judged is not None and judged < per_file else None
 
 
-def _evaluated(eval_dir: Path, judged_texts: int | None = None) -> dict | None:
-    """The evaluation already in eval_dir, if it was judged on these texts (None: every text)."""
+def _evaluated(run: Path, eval_dir: Path, judged_texts: int | None = None, task: dict | None = None) -> dict | None:
+    """The evaluation already in eval_dir, if it was judged on these texts (None: every text); one judged by another
+    version of the judge (none written: version 1) is judged again from its saved traces."""
     path = eval_dir / "eval_info.json"
     info = json.loads(path.read_text()) if path.exists() else None
-    return info if info is not None and info.get("judged_texts") == judged_texts else None
+    if info is None or info.get("judged_texts") != judged_texts:
+        return None
+    return info if info.get("judge_version", 1) == JUDGE_VERSION else rejudge(run, eval_dir, task)
 
 
 def figures(out: Path, summary: dict, episodes) -> None:
@@ -1070,6 +1081,14 @@ def report_markdown(s: dict) -> str:
         for key, r in s["methods"].items():
             lines.append(f"| {_label(key)} | "
                          + " | ".join(_pct(r.get("letter_success_rate", {}).get(c)) for c in cols) + " |")
+    if any(r.get("letter_size") for r in s["methods"].values()):
+        lines += ["", f"The letters' median size against the template's, per condition (the judge fits each letter's "
+                  f"size and passes {SIZE_RANGE[0]}-{SIZE_RANGE[1]}x):",
+                  "", "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+        for key, r in s["methods"].items():
+            sizes = r.get("letter_size", {})
+            lines.append(f"| {_label(key)} | " + " | ".join("-" if c not in sizes else f"{sizes[c]:.2f}x" for c in cols) + " |")
     lines += ["", "## Training time", "",
               "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
               "|---|---|---|---|---|"]

@@ -152,7 +152,7 @@ LEGIBLE_HAUSDORFF_MM = 3.0
 
 def writing_legibility(gains: Gains) -> dict:
     """The operator's own letters (foundation issue): for B, ABC and XYZ at 20, 45 and 70 mm, the follower's ink
-    within 3 mm (Hausdorff after the best translation) of the target, one pen-down segment per stroke."""
+    within 3 mm (Hausdorff after the best translation and size) of the target, one pen-down segment per stroke."""
     rows = []
     for text in LEGIBLE_TEXTS:
         for height in LEGIBLE_HEIGHTS_MM:

@@ -1,7 +1,9 @@
-"""Curve distances for judging ink against template strokes: Hausdorff (after the best translation) and the
-discrete Fréchet distance (spec-bilateral-sim §8.1 point 4)."""
+"""Curve distances for judging ink against template strokes: Hausdorff (after the best translation and size) and
+the discrete Fréchet distance (spec-bilateral-sim §8.1 point 4)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
@@ -33,15 +35,31 @@ def hausdorff(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = None) -> fl
     return float(max(tree_b.query(a)[0].max(), cKDTree(a).query(b)[0].max()))
 
 
-def best_translation(ink: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, float]:
-    """The translation d minimising Hausdorff(ink + d, template), and that distance.
+@dataclass(frozen=True)
+class Fit:
+    """How ink is laid onto its template: scaled by 1 / size about its centroid, then shifted by offset [m]. size is
+    the ink's size against the template's (1.1: drawn 10 % large)."""
+    offset: np.ndarray
+    size: float
+    centroid: np.ndarray
+    distance: float = float("nan")
+    """Hausdorff(apply(ink), template) [m]."""
 
-    Starts from the centroid difference and refines with Nelder-Mead (the objective is not smooth)."""
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        return self.centroid + (points - self.centroid) / self.size + self.offset
+
+
+def best_fit(ink: np.ndarray, template: np.ndarray) -> Fit:
+    """The translation and size that minimise the Hausdorff distance of ink (N, 2) to template (M, 2).
+
+    Starts from the centroid difference at size 1 and refines with Nelder-Mead (the objective is not smooth)."""
     tree = cKDTree(template)
-    d0 = template.mean(0) - ink.mean(0)
-    res = minimize(lambda d: hausdorff(ink + d, template, tree), d0, method="Nelder-Mead",
-                   options={"xatol": 1e-5, "fatol": 1e-6, "initial_simplex": d0 + np.array([[0, 0], [2e-3, 0], [0, 2e-3]])})
-    return np.asarray(res.x), float(res.fun)
+    c = ink.mean(0)
+    x0 = np.array([*(template.mean(0) - c), 0.0])  # offset, log size
+    res = minimize(lambda x: hausdorff(Fit(x[:2], np.exp(x[2]), c).apply(ink), template, tree), x0, method="Nelder-Mead",
+                   options={"xatol": 1e-5, "fatol": 1e-6,
+                            "initial_simplex": x0 + np.array([[0, 0, 0], [2e-3, 0, 0], [0, 2e-3, 0], [0, 0, 0.05]])})
+    return Fit(np.asarray(res.x[:2]), float(np.exp(res.x[2])), c, float(res.fun))
 
 
 def frechet(a: np.ndarray, b: np.ndarray) -> float:

@@ -2,7 +2,8 @@
 
 Letters are judged in the order they were written: the pen-down segments are dealt out to the template letters in
 time order, each letter taking as many segments as it has strokes, so a letter written five times is judged five
-times. Shape is compared after the best translation of each letter, and the offset is reported on its own.
+times. Shape is compared after the best translation and size of each letter (spec §8.1 point 4: "optionally scale
+it too; scale error itself counts as a metric"), and the offset and the size are reported and bounded on their own.
 """
 
 from __future__ import annotations
@@ -13,19 +14,29 @@ import numpy as np
 
 from ..operator.font import path_length
 from .ink import contact_runs
-from .shape import best_translation, frechet, gate, hausdorff, resample
+from .shape import best_fit, frechet, gate, resample
 
+JUDGE_VERSION = 2
+"""Written into every evaluation, so that one judged by another version is judged again from its saved traces.
+1 (to session 37): shape after the best translation alone, strokes against the template's lengths. 2: after the
+best translation and size, strokes against the template's at the letter's size, the size bounded by SIZE_RANGE."""
 HAUSDORFF_MAX_MM = 3.5
-"""Shape tolerance after the best translation, set by what the demonstrations themselves reach (spec §12 point 6):
-randomised demonstrations of B score up to 3.25 mm (the spec's prototype 1.99-3.40 mm), while a missing bump of a
-30 mm B moves the ink at least 7 mm from the template."""
+"""Shape tolerance after the best translation and size, set by what the demonstrations themselves reach (spec §12
+point 6): the 18 demonstrations of two standard write-b runs score up to 2.96 mm against the nominal template,
+while a missing bump of a 30 mm B moves the ink at least 7 mm from it. (Judged after the translation alone, as
+judge version 1 did, the same demonstrations reach 4.39 mm, and 5 of the 18 fail: by their size.)"""
+SIZE_RANGE = (0.8, 1.3)
+"""The letter's size against the template's. The operator's own letters vary by ±10 % (spec §7.3), and the
+follower's ink is 3-12 % larger than the leader's path in the 4ch teleoperation (docs/closed-loop.md): the same 18
+demonstrations are 0.98-1.22x. Outside it a letter is a different letter, not the same one written larger."""
 STROKE_LENGTH_SHORT = 0.2
 STROKE_LENGTH_LONG = 0.4
-"""Each pen-down segment's ink length between 20 % shorter and 40 % longer than its template stroke (spec §8.1
-point 3 asks ±20 %), or within HAUSDORFF_MAX_MM of it for strokes so short that those shares are finer (a 12 mm
-bar). Shorter means part of the stroke is missing. Longer is allowed more, because this rig's pen skids 2-4 mm
-at each stroke end as it lifts (the 4ch position loop is a joint-space stiffness, spec §12 point 6): randomised
-demonstrations reach 133 %. A stroke broken in two, or a missing bump, still fails (segments, Hausdorff)."""
+"""Each pen-down segment's ink length between 20 % shorter and 40 % longer than its template stroke at the
+letter's size (spec §8.1 point 3 asks ±20 %), or within HAUSDORFF_MAX_MM of it for strokes so short that those
+shares are finer (a 12 mm bar). Shorter means part of the stroke is missing. Longer is allowed more, because this
+rig's pen skids 2-4 mm at each stroke end as it lifts (the 4ch position loop is a joint-space stiffness, spec §12
+point 6): randomised demonstrations reach 133 %. A stroke broken in two, or a missing bump, still fails (segments,
+Hausdorff)."""
 LENGTH_GATE_M = 0.001
 """Ink length is measured over points at least 1 mm apart, so that the pen's sub-millimetre jitter while it presses
 at a stroke's ends does not count as length."""
@@ -39,6 +50,9 @@ class LetterJudgement:
     segments: int
     expected_segments: int
     length_ratios: list[float] = field(default_factory=list)
+    """Each segment's ink length against its template stroke's at the letter's size."""
+    size: float = float("nan")
+    """The letter's size against the template's (best_fit)."""
     hausdorff_mm: float = float("nan")
     frechet_mm: float = float("nan")
     offset_mm: tuple[float, float] = (float("nan"), float("nan"))
@@ -69,11 +83,12 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
         if mine:
             pieces = [resample(ink_uv[a:b], SAMPLE_STEP_M) for a, b in mine]
             template = np.concatenate([resample(s, SAMPLE_STEP_M) for s in strokes])
-            offset, _ = best_translation(np.concatenate(pieces), template)
-            j.offset_mm = tuple(float(x) for x in -offset * 1000)
-            shifted = [p + offset for p in pieces]
-            j.hausdorff_mm = 1000 * hausdorff(np.concatenate(shifted), template)
-            for k, (piece, stroke) in enumerate(zip(pieces, strokes)):
+            fit = best_fit(np.concatenate(pieces), template)
+            j.offset_mm = tuple(float(x) for x in -fit.offset * 1000)
+            j.size = fit.size
+            j.hausdorff_mm = 1000 * fit.distance
+            shifted = [fit.apply(p) for p in pieces]
+            for k, (piece, stroke) in enumerate(zip(shifted, strokes)):
                 ink_m, template_m = path_length(gate(piece, LENGTH_GATE_M)), path_length(stroke)
                 ratio = ink_m / template_m
                 j.length_ratios.append(round(ratio, 3))
@@ -83,8 +98,10 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
                     j.reasons.append(f"stroke {k + 1}: ink length {100 * ratio:.0f} % of the template's")
             if len(mine) == len(strokes):
                 j.frechet_mm = 1000 * max(frechet(resample(p, 0.001), resample(s, 0.001)) for p, s in zip(shifted, strokes))
+            if not SIZE_RANGE[0] <= j.size <= SIZE_RANGE[1]:
+                j.reasons.append(f"drawn at {j.size:.2f}x the template's size, outside {SIZE_RANGE[0]}-{SIZE_RANGE[1]}x")
             if j.hausdorff_mm > HAUSDORFF_MAX_MM:
-                j.reasons.append(f"Hausdorff {j.hausdorff_mm:.2f} mm after translation > {HAUSDORFF_MAX_MM} mm")
+                j.reasons.append(f"Hausdorff {j.hausdorff_mm:.2f} mm after translation and size > {HAUSDORFF_MAX_MM} mm")
         j.success = not j.reasons
         out.append(j)
     if next_run < len(runs):
