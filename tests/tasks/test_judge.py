@@ -129,6 +129,29 @@ def test_letters_out_of_place_fail():
     moved[b_start:, 1] -= 0.010
     verdict = judge_writing(moved, fn, letters)
     assert not verdict["success"] and any("out of place" in r for r in verdict["reasons"])
+    # the whole text written 15 % larger, places too, as the operator's style does: in place at its own spacing
+    large = writing_letters("ABC", 1, OperatorStyle(letter_scale=1.15))
+    verdict = judge_writing(*_ink_from_template(large), writing_letters("ABC", 1, OperatorStyle()))
+    assert verdict["success"], verdict["reasons"]
+    # every letter in its right shape but all piled on the first one's place
+    piled = [(c, [st - np.concatenate(strokes).mean(0) + np.concatenate(large[0][1]).mean(0) for st in strokes])
+             for c, strokes in large]
+    verdict = judge_writing(*_ink_from_template(piled), writing_letters("ABC", 1, OperatorStyle()))
+    assert not verdict["success"] and any("letters out of place: spaced at" in r for r in verdict["reasons"])
+
+
+def test_a_short_stroke_may_be_drawn_over_itself_by_what_the_pens_skid_adds():
+    """A's 12 mm bar in the demonstrations is up to 9.8 mm longer (landing and lifting skids); 20 mm more is not a
+    skid."""
+    from bilateral_il.tasks.writing import STROKE_EXTRA_MM
+    letters = writing_letters("A", 1, OperatorStyle())
+    legs, bar = letters[0][1]
+    for back_mm, passes in ((4.0, True), (0.5 * (STROKE_EXTRA_MM - 1.0), True), (10.0, False)):
+        direction = (bar[-1] - bar[0]) / np.linalg.norm(bar[-1] - bar[0])
+        retraced = np.vstack([bar, bar[-1] - direction * back_mm / 1000, bar[-1]])  # back and forth along the bar
+        j = judge_letters(*_ink_from_template([("A", [legs, retraced])]), letters)[0]
+        assert j.success == passes and j.hausdorff_mm < 0.5, (back_mm, j.reasons)
+        assert j.length_ratios[1] == pytest.approx(1 + 2 * back_mm / 12.0, abs=0.1)  # the 1 mm gate cuts the turn
 
 
 def test_wiping_judge_coverage_and_contact():

@@ -18,25 +18,30 @@ from .shape import best_fit, frechet, gate, resample
 
 JUDGE_VERSION = 2
 """Written into every evaluation, so that one judged by another version is judged again from its saved traces.
-1 (to session 37): shape after the best translation alone, strokes against the template's lengths. 2: after the
-best translation and size, strokes against the template's at the letter's size, the size bounded by SIZE_RANGE."""
+1 (to session 37): shape after the best translation alone, strokes against the template's lengths, letters' places
+compared at size 1. 2: shape after the best translation and size (bounded by SIZE_RANGE), strokes against the
+template's at the letter's size and short strokes up to STROKE_EXTRA_MM longer, places against the text's layout
+at its own spacing."""
 HAUSDORFF_MAX_MM = 3.5
 """Shape tolerance after the best translation and size, set by what the demonstrations themselves reach (spec §12
-point 6): the 18 demonstrations of two standard write-b runs score up to 2.96 mm against the nominal template,
-while a missing bump of a 30 mm B moves the ink at least 7 mm from it. (Judged after the translation alone, as
-judge version 1 did, the same demonstrations reach 4.39 mm, and 5 of the 18 fail: by their size.)"""
-SIZE_RANGE = (0.8, 1.3)
+point 6): the letters of 132 randomised demonstration files (30 of B, 93 of ABC, 9 of XYZ; all but 3 ABC's pass,
+those with a stroke cut to 10 %) are at most 2.96 mm from the nominal template, while a missing bump of a 30 mm B
+moves the ink at least 7 mm from it. Judged after the translation alone and with judge version 1's lengths and
+places, 6 of the 30 B's, 60 of the 93 ABC's and 4 of the 9 XYZ's failed; the B's by their size, up to 4.39 mm."""
+SIZE_RANGE = (0.8, 1.4)
 """The letter's size against the template's. The operator's own letters vary by ±10 % (spec §7.3), and the
-follower's ink is 3-12 % larger than the leader's path in the 4ch teleoperation (docs/closed-loop.md): the same 18
-demonstrations are 0.98-1.22x. Outside it a letter is a different letter, not the same one written larger."""
+follower's ink is 3-12 % larger than the leader's path in the 4ch teleoperation (docs/closed-loop.md): the passing
+letters of the same demonstrations are 0.94-1.28x. Far outside it a letter is a scribble fitted at any size."""
 STROKE_LENGTH_SHORT = 0.2
 STROKE_LENGTH_LONG = 0.4
+STROKE_EXTRA_MM = 12.0
 """Each pen-down segment's ink length between 20 % shorter and 40 % longer than its template stroke at the
-letter's size (spec §8.1 point 3 asks ±20 %), or within HAUSDORFF_MAX_MM of it for strokes so short that those
-shares are finer (a 12 mm bar). Shorter means part of the stroke is missing. Longer is allowed more, because this
-rig's pen skids 2-4 mm at each stroke end as it lifts (the 4ch position loop is a joint-space stiffness, spec §12
-point 6): randomised demonstrations reach 133 %. A stroke broken in two, or a missing bump, still fails (segments,
-Hausdorff)."""
+letter's size (spec §8.1 point 3 asks ±20 %), or for strokes so short that those shares are finer, at most
+HAUSDORFF_MAX_MM shorter and STROKE_EXTRA_MM longer. Shorter means part of the stroke is missing. Longer is allowed
+more, because this rig's pen skids at both ends of a stroke as it lands and lifts (the 4ch position loop is a
+joint-space stiffness, spec §12 point 6): B's strokes reach 133 %, and the 111 bars of A (12 mm) in 93 randomised
+ABC demonstration files are a median 3.6 mm and at most 9.8 mm longer (judge version 1 allowed 4.8 mm there). The Hausdorff bound keeps the extra ink on the letter; a stroke broken in two, or a missing bump, still
+fails (segments, Hausdorff)."""
 LENGTH_GATE_M = 0.001
 """Ink length is measured over points at least 1 mm apart, so that the pen's sub-millimetre jitter while it presses
 at a stroke's ends does not count as length."""
@@ -56,6 +61,9 @@ class LetterJudgement:
     hausdorff_mm: float = float("nan")
     frechet_mm: float = float("nan")
     offset_mm: tuple[float, float] = (float("nan"), float("nan"))
+    """How far the best fit moves the ink's centroid to lay it onto the template (u, v) [mm]."""
+    centroid_mm: tuple[float, float] = (float("nan"), float("nan"))
+    """The ink's centroid on the paper (u, v) [mm]."""
     success: bool = False
     reasons: list[str] = field(default_factory=list)
     stop_tick: int | None = None
@@ -85,6 +93,7 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
             template = np.concatenate([resample(s, SAMPLE_STEP_M) for s in strokes])
             fit = best_fit(np.concatenate(pieces), template)
             j.offset_mm = tuple(float(x) for x in -fit.offset * 1000)
+            j.centroid_mm = tuple(float(x) for x in fit.centroid * 1000)
             j.size = fit.size
             j.hausdorff_mm = 1000 * fit.distance
             shifted = [fit.apply(p) for p in pieces]
@@ -93,7 +102,7 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
                 ratio = ink_m / template_m
                 j.length_ratios.append(round(ratio, 3))
                 short_m = max(STROKE_LENGTH_SHORT * template_m, HAUSDORFF_MAX_MM / 1000)
-                long_m = max(STROKE_LENGTH_LONG * template_m, HAUSDORFF_MAX_MM / 1000)
+                long_m = max(STROKE_LENGTH_LONG * template_m, STROKE_EXTRA_MM / 1000)
                 if not -short_m <= ink_m - template_m <= long_m:
                     j.reasons.append(f"stroke {k + 1}: ink length {100 * ratio:.0f} % of the template's")
             if len(mine) == len(strokes):
@@ -111,13 +120,35 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
 
 
 PLACE_TOLERANCE_MM = 5.0
-"""Letters keep their places: the best translations of the letters of one run differ by at most this much. Each
-letter is aligned on its own, so without this a text written as letters piled on one spot would pass; the
-demonstrations' letters agree to about 1 mm."""
+"""Letters keep their places: any two letters' inks lie from each other as their templates do at the text's size
+(place_error_mm), within this much. Each letter is fitted on its own, so without this a text written as letters
+piled on one spot would pass. The operator writes the whole text larger or smaller (spec §7.3), places too, so the
+layout is compared at its own spacing (bounded by SIZE_RANGE): of 102 randomised ABC and XYZ demonstration files,
+in those that pass any two letters lie within 2.9 mm of it from each other (median 1.5 mm), at 0.88-1.09x spacing. Compared at size 1, as judge version
+1 did, 14 of them were out of place."""
 MEAN_FORCE_RANGE_N = (0.2, 1.5)
 """Mean pen force while in contact (spec §8.1 point 2): enough to leave ink, below what tears paper."""
 MAX_FORCE_N = 3.0
 """The Touch's peak force (spec §5.2): more is a crash into the paper, not writing."""
+
+
+def place_error_mm(letters: list[LetterJudgement], templates: list[list[np.ndarray]]) -> tuple[float, float]:
+    """How the letters lie against each other: (spacing, error). spacing: the least-squares scale of the text's
+    layout, the letters' ink centroids against the template points their fits lay them on (1 where the templates
+    share one place, as a letter written again over itself, or fewer than two are written); error: the most that two
+    letters' centroids lie from each other otherwise than that layout puts them [mm] (at spacing 1, how much their
+    fits' offsets differ). `templates`: each letter's template strokes [m]."""
+    placed = [(j, t) for j, t in zip(letters, templates) if j.segments]
+    if len(placed) < 2:
+        return 1.0, 0.0
+    ink = np.array([j.centroid_mm for j, _ in placed])
+    on_template = ink - np.array([j.offset_mm for j, _ in placed])  # where the fit lays each ink's centroid
+    ink, on_template = ink - ink.mean(0), on_template - on_template.mean(0)
+    centres = 1000 * np.array([np.concatenate(t).mean(0) for _, t in placed])
+    one_place = np.ptp(centres, axis=0).max() < 1.0
+    spacing = 1.0 if one_place else float(np.sum(ink * on_template) / np.sum(on_template ** 2))
+    off = ink - spacing * on_template
+    return spacing, float(np.linalg.norm(off[:, None] - off[None], axis=2).max())
 
 
 def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
@@ -142,11 +173,13 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     reasons = [f"letter {j.index + 1} ({j.letter}): {r}" for j in deciding for r in j.reasons]
     if not MEAN_FORCE_RANGE_N[0] <= mean_f <= MEAN_FORCE_RANGE_N[1]:
         reasons.append(f"mean force {mean_f:.2f} N outside {MEAN_FORCE_RANGE_N[0]}-{MEAN_FORCE_RANGE_N[1]} N")
-    offsets = np.array([j.offset_mm for j in deciding if j.segments], float)
-    if len(offsets) > 1:
-        spread = float(np.max(np.linalg.norm(offsets[:, None] - offsets[None], axis=2)))
-        if spread > PLACE_TOLERANCE_MM:
-            reasons.append(f"letters out of place: their offsets differ by {spread:.1f} mm > {PLACE_TOLERANCE_MM} mm")
+    spacing, place_mm = place_error_mm(deciding, [strokes for _, strokes in letters[:len(deciding)]])
+    if not SIZE_RANGE[0] <= spacing <= SIZE_RANGE[1]:
+        reasons.append(f"letters out of place: spaced at {spacing:.2f}x the template's, outside "
+                       f"{SIZE_RANGE[0]}-{SIZE_RANGE[1]}x")
+    if place_mm > PLACE_TOLERANCE_MM:
+        reasons.append(f"letters out of place: two lie {place_mm:.1f} mm off the text's layout from each other > "
+                       f"{PLACE_TOLERANCE_MM} mm")
     if normal_force_n.max() >= MAX_FORCE_N:
         reasons.append(f"peak force {normal_force_n.max():.2f} N >= {MAX_FORCE_N} N")
     return {"success": not reasons, "reasons": reasons, "mean_force_n": mean_f,
