@@ -16,13 +16,11 @@ import json
 import shutil
 from pathlib import Path
 
-import torch
-
 from bilateral_il.control import preset
 from bilateral_il.data import load_dataset
 from bilateral_il.evaluation.evaluate import evaluate
+from bilateral_il.evaluation.experiment import train_as_a_worker
 from bilateral_il.evaluation.recipes import RUN_TIME_ROWS, recipe
-from bilateral_il.memory import keep_freed_memory
 from bilateral_il.training.runs import layer_dirs, train_run
 
 
@@ -40,8 +38,7 @@ def main() -> None:
                     help="retrain the lower layer this far only (default the run's planned epochs; no learning-rate "
                          "schedule, so the weights are the same epoch by epoch)")
     args = ap.parse_args()
-    torch.set_num_threads(1)  # as an experiment's workers train
-    keep_freed_memory()
+    train_as_a_worker()
 
     results = json.loads((args.experiment / "results.json").read_text())
     method, seed = results["methods"][args.key], results["seed"]

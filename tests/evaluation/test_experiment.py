@@ -12,6 +12,7 @@ from bilateral_il.evaluation.experiment import (EXPERIMENTS, NAME_MAX, PRESETS, 
                                                _machine, _path_name, preset_of, recipe_settings, run_experiment,
                                                selected_checkpoints)
 from bilateral_il.evaluation.recipes import FOUND_RECIPE, ExperimentError, recipe
+from bilateral_il.evaluation.evaluate import TRIAL_MARGIN_TEXTS
 from bilateral_il.tasks import JUDGE_VERSION
 from bilateral_il.training.runs import RunError
 
@@ -68,7 +69,7 @@ def test_write_b_end_to_end_and_resume(tmp_path):
     assert results["methods"][found]["data"] == str(out / "data-dart0-x1-rest2.5")  # demonstrations that rest longer
     assert results["conditions"]["held_out"] == ["60", "35"]
     report = (out / "report.md").read_text()
-    assert "| prop1-f2fl |" in report and "35 mm*" in report
+    assert "| prop1-f2fl |" in report and "35 mm*" in report and f"judge version {JUDGE_VERSION}" in report
     assert "| prop1-f2fl+R+goal-floor+tangential-force |" in report
     assert f"`{FOUND_RECIPE}`" in report  # the legend spells R out
     assert "## Autoregressive number" in report and "AR 20 " in report
@@ -559,12 +560,19 @@ def test_write_abc_judges_the_papers_task_its_first_abc_and_evaluates_again_when
     judged = {p: _judged_texts(EXPERIMENTS["write-abc"], PRESETS[p]) for p in PRESETS}
     assert judged == {"quick": (1, None), "standard": (3, 1), "paper": (3, 1)}  # quick's files hold one ABC
     assert _judged_texts(EXPERIMENTS["write-b"], PRESETS["paper"]) == (4, None)
-    now = {"judge_version": JUDGE_VERSION}
+    now = {"judge_version": JUDGE_VERSION, "trial_margin_texts": TRIAL_MARGIN_TEXTS}
     (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": None} | now))
     assert _evaluated(tmp_path, tmp_path, None) is not None and _evaluated(tmp_path, tmp_path, 1) is None  # all 3 ABC's
     (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}} | now))  # written before judged_texts
     assert _evaluated(tmp_path, tmp_path, None) is not None and _evaluated(tmp_path, tmp_path, 1) is None
     assert _evaluated(tmp_path, tmp_path / "none", None) is None
+    # written before the margin: whole-file trials then ran for the demonstrations' mean length, so they run again;
+    # trials judged on their first ABC had it
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judge_version": JUDGE_VERSION}))
+    assert _evaluated(tmp_path, tmp_path, None) is None
+    (tmp_path / "eval_info.json").write_text(json.dumps({"per_condition": {}, "judged_texts": 1,
+                                                         "judge_version": JUDGE_VERSION}))
+    assert _evaluated(tmp_path, tmp_path, 1) is not None
     sentence = _judged_sentence({"judged_texts": {"text": "ABC", "deciding": 1, "written": 3}})
     assert "its first ABC passes (the paper's task): it runs for that share of a demonstration file of 3" in sentence
     assert "letters table" in sentence and "half a text more" in sentence

@@ -92,9 +92,15 @@ def test_eval_writes_lerobot_style_results(tmp_path, capsys):
     again = json.loads((out / "eval_info.json").read_text())
     assert json.loads(capsys.readouterr().out)["per_condition"]["35"]["trials"] == 4
     assert [e["success"] for e in again["per_episode"]] == [e["success"] for e in judged["per_episode"]]
-    assert [e["judge"]["letters"] for e in again["per_episode"]] == [e["judge"]["letters"] for e in judged["per_episode"]]
+    letters = lambda info: [e["judge"]["letters"] for e in info["per_episode"]]  # noqa: E731
+    assert letters(again) == letters(judged)
     assert again["per_condition"] == judged["per_condition"] and again["judge_version"] == JUDGE_VERSION
     assert {p: p.stat().st_mtime_ns for p in (out / "episodes").iterdir()} == traces
+    info = json.loads((out / "eval_info.json").read_text())
+    (out / "eval_info.json").write_text(json.dumps(info | {"task": {"text": "B"}}))  # judged as another text
+    assert main(["eval", str(run), "--rejudge", "--out", str(out)]) == 2
+    assert "template strokes are not those of 'B' written 1 times" in capsys.readouterr().err
+    (out / "eval_info.json").write_text(json.dumps(info))
     (out / "episodes" / "35-trial01-epoch2.parquet").unlink()
     assert main(["eval", str(run), "--rejudge", "--out", str(out)]) == 2
     assert "35-trial01-epoch2.parquet: a trial's trace is missing" in capsys.readouterr().err
@@ -151,7 +157,8 @@ def test_the_tangential_force_scale_scales_the_tip_force_in_the_papers_plane_and
         AutonomousRig(SceneConfig(paper_height_mm=20.0), preset("sim"), q0, 10, tangential_force_scale=-1.0)
 
 
-def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(demo):
+def test_a_trial_runs_for_its_judged_texts_and_half_one_more(demo):
+    """Whole-file trials too (judged_texts None): a policy as slow as the slower demonstrations finishes."""
     from bilateral_il.evaluation.evaluate import TRIAL_MARGIN_TEXTS, trial
     info = {"kind": "write", "text": "L", "repetitions": 2, "duration_s": 2.0}
     lengths = {}
@@ -160,7 +167,7 @@ def test_a_trial_judged_on_its_first_text_runs_for_that_text_and_half_one_more(d
                                          np.random.default_rng(0), preset("sim"), judged_texts=judged)
         lengths[judged] = len(arrays["tip_pos_m"])
         assert verdict["letters_total"] == (2 if judged is None else 1)
-    assert lengths == {None: 2000, 1: round(2000 * (1 + TRIAL_MARGIN_TEXTS) / 2)}
+    assert lengths == {None: round(1000 * (2 + TRIAL_MARGIN_TEXTS)), 1: round(1000 * (1 + TRIAL_MARGIN_TEXTS))}
 
 
 def test_a_wipe_judged_on_its_first_wipe_runs_three_quarters_and_judges_three_directions(demo):
@@ -172,7 +179,7 @@ def test_a_wipe_judged_on_its_first_wipe_runs_three_quarters_and_judges_three_di
                                          np.random.default_rng(0), preset("sim"), judged_texts=judged)
         lengths[judged] = len(arrays["tip_pos_m"])
         assert len(verdict["coverage"]) == (6 if judged is None else 3) and not verdict["success"]
-    assert lengths == {None: 2000, 1: 1500}
+    assert lengths == {None: 2500, 1: 1500}
 
 
 def test_the_figure_of_a_judged_trial_keeps_the_deciding_letters_ink_and_templates():

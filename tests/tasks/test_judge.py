@@ -216,6 +216,17 @@ def test_only_the_deciding_letters_decide_success():
         judge_writing(uvw, fn, letters, deciding_letters=5)
 
 
+def test_what_is_written_after_the_judged_letters_does_not_decide():
+    """A trial runs half a text past its judged texts: a policy that starts its next letter there still passes."""
+    from bilateral_il.tasks import judge_writing
+    letters = writing_letters("AB", 2, OperatorStyle())
+    uvw, fn = _ink_from_template(letters)
+    first_two = letters[:2]  # the file's letters, the trial writing on into the next text
+    assert judge_writing(uvw, fn, first_two, deciding_letters=2)["success"]
+    alone = judge_writing(uvw, fn, first_two)  # judged as all it writes, the next letters are extra
+    assert not alone["success"] and "extra pen-down segments after the last letter" in alone["reasons"][-1]
+
+
 def test_the_force_after_the_deciding_letters_does_not_decide():
     from bilateral_il.tasks import judge_writing
     letters = writing_letters("AB", 2, OperatorStyle())

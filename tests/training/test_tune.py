@@ -55,6 +55,7 @@ def test_two_workers_share_one_postgres_study(small_dataset, tmp_path):
     assert all(t.state.is_finished() for t in study.trials)  # none left running: none lost
 
 
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage")  # the test's own ask() stands for the killed worker
 def test_a_killed_workers_trial_is_failed_and_replaced(small_dataset, tmp_path, monkeypatch):
     """A RUNNING trial whose worker died (no heartbeat for the grace period) neither blocks nor counts."""
     import time

@@ -109,8 +109,13 @@ def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = F
 
 
 TRIAL_MARGIN_TEXTS = 0.5
-"""A trial judged on its first texts runs for their share of the demonstrations' length and half a text more: the
-demonstrations' first ABC ends at 31-32 % of their file, so a policy up to about 10 s late is judged on all of it."""
+"""A trial runs for its judged texts' share of the demonstrations' mean length and half a text more, and those texts
+decide it (by default every text of a file; what it writes after them does not decide). The demonstrations' own
+lengths vary with the operator's speed (±20 %, spec §7.3): write-b's standard ones are 37.5-46.3 s around their
+mean of 43.8 s, so a trial as long as the mean, as whole-file trials were until session 38, cut a policy as slow
+as the slower demonstrations in its last stroke (at seed 2, 5 of the 6 failures at 20 mm with the force scale).
+The demonstrations' first ABC ends at 31-32 % of their file, so a policy up to about 10 s late is judged on all of
+it."""
 
 
 def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: Gains, interpolate: bool = True,
@@ -120,14 +125,20 @@ def trial(policy, info: dict, condition: dict, rng: np.random.Generator, gains: 
     task = trial_task(info, condition)
     operator, strokes = make_operator(task, np.zeros(3))
     q0 = inverse(operator.start_position_m)
-    duration_s = info["duration_s"] if judged_texts is None else \
-        info["duration_s"] * min(1.0, (judged_texts + TRIAL_MARGIN_TEXTS) / task.repetitions)
+    judged = _judged(task, judged_texts)
+    duration_s = info["duration_s"] * (judged + TRIAL_MARGIN_TEXTS) / task.repetitions
     arrays, reason = run_autonomous(policy, task.scene, gains, q0, duration_s, Perturbation.sample(rng), rng,
                                     interpolate, horizontal_lag_ms, tangential_force_scale)
-    return task, arrays, strokes, reason, _verdict(task, arrays, strokes, reason, judged_texts)
+    return task, arrays, strokes, reason, _verdict(task, arrays, strokes, reason, judged)
 
 
-def _verdict(task: Task, arrays: dict, strokes: list[np.ndarray], watchdog: str | None, judged_texts: int | None) -> dict:
+def _judged(task: Task, judged_texts: int | None) -> int:
+    """The texts (wipes) that decide a trial: judged_texts, or every one of a demonstration file's."""
+    return task.repetitions if judged_texts is None else judged_texts
+
+
+def _verdict(task: Task, arrays: dict, strokes: list[np.ndarray], watchdog: str | None,
+             judged_texts: int | None) -> dict:
     """The judge's verdict on a trial; a trial the watchdog stopped fails, with its reason first."""
     verdict = judge(task, arrays, strokes, judged_texts)
     verdict["success"] = bool(verdict["success"] and watchdog is None)
@@ -166,7 +177,9 @@ def _read_trace(path: Path) -> tuple[dict, list[np.ndarray]]:
 
 
 def _trace_name(condition: dict, k: int, checkpoint: int | None) -> str:
-    return f"{condition_key(condition)}-trial{k:02d}" + ("" if checkpoint is None else f"-epoch{checkpoint}") + ".parquet"
+    """A trial's trace file under episodes/: the condition, the trial's number there, the checkpoint."""
+    epoch = "" if checkpoint is None else f"-epoch{checkpoint}"
+    return f"{condition_key(condition)}-trial{k:02d}{epoch}.parquet"
 
 
 def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Path, gains: Gains,
@@ -179,8 +192,8 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     layer trained on ABC and driven by a direct-teaching trajectory (the paper's experiment 3). `checkpoints` are
     epochs of the flat model or lower layer, or with checkpoints_of="upper" of a hierarchy's upper layer (the
     paper's selection for its hierarchies), the lower layer then at its last epoch. `judged_texts`: a writing
-    trial writes (wipes) and is judged on its first so many texts (wipes; the paper's ABC and wiping tasks: 1;
-    TRIAL_MARGIN_TEXTS); None: all."""
+    trial writes (wipes) and is judged on its first so many texts (wipes; the paper's ABC and wiping tasks: 1);
+    None: every text of a demonstration file. Either way it runs half a text longer (TRIAL_MARGIN_TEXTS)."""
     info = run_task(run) | (task or {})
     unit = "texts" if info["kind"] == "write" else "wipes"
     if judged_texts is not None:
@@ -201,19 +214,20 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
     for i, (ckpt, cond, k) in enumerate(bar):
         trial_index = conditions.index(cond) * trials + k
         rng = np.random.default_rng(children[trial_index])
-        task_, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
-                                                        horizontal_lag_ms, judged_texts, tangential_force_scale)
+        performed, arrays, strokes, reason, verdict = trial(policies[ckpt], info, cond, rng, gains, interpolate,
+                                                            horizontal_lag_ms, judged_texts, tangential_force_scale)
         successes += verdict["success"]
         entry = {"episode_ix": i, "condition": cond, "checkpoint": ckpt, "seed": [seed, trial_index],
                  "success": verdict["success"], "watchdog": reason, "judge": verdict}
         per_episode.append(entry)
         _write_trace(out / "episodes" / _trace_name(cond, k, ckpt), arrays, strokes,
                      {k_: entry[k_] for k_ in ("condition", "seed", "checkpoint")})
-        traces.setdefault(condition_key(cond), []).append((task_, arrays, strokes, verdict))
+        traces.setdefault(condition_key(cond), []).append(_shown(performed, arrays, strokes, verdict))
         bar.set_postfix(success=f"{successes}/{i + 1}")
     _ink_figures(out, run, traces, judged_texts)
     result = {"per_episode": per_episode, **_summary(per_episode, conditions, checkpoints), "run": str(run),
-              "task": task, "trials": trials, "judge_version": JUDGE_VERSION, "checkpoints": list(checkpoints),
+              "task": task, "trials": trials, "judge_version": JUDGE_VERSION, "trial_margin_texts": TRIAL_MARGIN_TEXTS,
+              "checkpoints": list(checkpoints),
               "upper_checkpoint": upper_checkpoint, "upper_measure_every": upper_measure_every,
               "checkpoints_of": checkpoints_of, "goal_floor_mm": goal_floor_mm, "judged_texts": judged_texts,
               "interpolate": interpolate, "horizontal_lag_ms": horizontal_lag_ms,
@@ -223,15 +237,16 @@ def evaluate(run: Path, conditions: list[dict], trials: int, seed: int, out: Pat
 
 
 def rejudge(run: Path, out: Path, task: dict | None = None) -> dict:
-    """The evaluation in `out` (of `run`, with evaluate's `task`; None: the one it saved) judged again by this JUDGE_VERSION from its saved
-    traces, each trial's watchdog kept: what a change of the judge needs instead of running the trials again.
-    Rewrites eval_info.json and the ink figures."""
+    """The evaluation in `out` (of `run`, with evaluate's `task`; None: the one it saved) judged again by this
+    JUDGE_VERSION from its saved traces, each trial's watchdog kept: what a change of the judge needs instead of
+    running the trials again. Rewrites eval_info.json and the ink figures."""
     out = Path(out)
     result = json.loads((out / "eval_info.json").read_text())
     task = result.get("task") if task is None else task
     info = run_task(run) | (task or {})
     conditions = [v["condition"] for v in result["per_condition"].values()]
-    trials = result.get("trials") or next(iter(result["per_condition"].values()))["trials"] // len(result["checkpoints"])
+    per_checkpoint = next(iter(result["per_condition"].values()))["trials"] // len(result["checkpoints"])
+    trials = result.get("trials") or per_checkpoint  # written before "trials" was
     traces: dict[str, list] = {}
     for entry in result["per_episode"]:
         path = out / "episodes" / _trace_name(entry["condition"], entry["seed"][1] % trials, entry["checkpoint"])
@@ -239,15 +254,25 @@ def rejudge(run: Path, out: Path, task: dict | None = None) -> dict:
             raise PolicyError(f"{path}: a trial's trace is missing, so {out} cannot be judged again; run its trials "
                               "again instead")
         arrays, strokes = _read_trace(path)
-        task_ = trial_task(info, entry["condition"])
-        entry["judge"] = _verdict(task_, arrays, strokes, entry["watchdog"], result["judged_texts"])
+        performed = trial_task(info, entry["condition"])
+        if performed.kind == "write" and len(strokes) != _stroke_count(performed):
+            raise PolicyError(f"{path}: its {len(strokes)} template strokes are not those of {performed.text!r} "
+                              f"written {performed.repetitions} times; an evaluation of another text than the run's "
+                              "(bil experiment write-xyz) is judged again by its experiment")
+        entry["judge"] = _verdict(performed, arrays, strokes, entry["watchdog"],
+                                  _judged(performed, result["judged_texts"]))
         entry["success"] = entry["judge"]["success"]
-        traces.setdefault(condition_key(entry["condition"]), []).append((task_, arrays, strokes, entry["judge"]))
+        traces.setdefault(condition_key(entry["condition"]), []).append(
+            _shown(performed, arrays, strokes, entry["judge"]))
     _ink_figures(out, run, traces, result["judged_texts"])
     result |= _summary(result["per_episode"], conditions, result["checkpoints"]) | \
         {"task": task, "trials": trials, "judge_version": JUDGE_VERSION}
     write_json(out / "eval_info.json", result)
     return result
+
+
+def _stroke_count(task: Task) -> int:
+    return sum(len(strokes) for _, strokes in writing_letters(task.text, task.repetitions, OperatorStyle()))
 
 
 def _summary(per_episode: list[dict], conditions: list[dict], checkpoints: list) -> dict:
@@ -266,17 +291,21 @@ def _summary(per_episode: list[dict], conditions: list[dict], checkpoints: list)
             "per_condition": per_condition}
 
 
+def _shown(task: Task, arrays: dict, strokes: list[np.ndarray], verdict: dict) -> tuple:
+    """What a trial's ink figure shows: (task, its tip and force, template strokes, verdict) of what was judged,
+    the deciding part and its templates."""
+    arrays, strokes = _deciding_part({k: arrays[k] for k in ("tip_pos_m", "normal_force_n")}, strokes, verdict)
+    return task, arrays, strokes, verdict
+
+
 def _ink_figures(out: Path, run: Path, traces: dict[str, list], judged_texts: int | None) -> None:
-    """ink-<condition>.png: every trial of a condition on one figure, titled with how many succeed. `traces`: per
-    condition, (task, arrays, strokes, verdict) of each trial; a trial judged on its first texts shows what was
-    judged, its deciding part and their templates."""
+    """ink-<condition>.png: every trial of a condition on one figure (_shown), titled with how many succeed."""
     for key, runs in traces.items():
-        if judged_texts is not None:
-            runs = [(t, *_deciding_part(a, s, v), v) for t, a, s, v in runs]
         task = runs[0][0]
         uv = np.concatenate([task.frame.to_surface(a["tip_pos_m"])[:, :2] for _, a, _, _ in runs])
         fn = np.concatenate([a["normal_force_n"] for _, a, _, _ in runs])
         ok = sum(v["success"] for *_, v in runs)
         unit = "texts" if task.kind == "write" else "wipes"
         judged = "" if judged_texts is None else f" (judged: the first {judged_texts} of {task.repetitions} {unit})"
-        ink_figure(out / f"ink-{key}.png", uv, fn, runs[0][2], f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}")
+        title = f"{run}: condition {key}, {ok}/{len(runs)} succeed{judged}"
+        ink_figure(out / f"ink-{key}.png", uv, fn, runs[0][2], title)

@@ -42,7 +42,7 @@ from ..operator.collect import collect, default_repetitions
 from ..tasks import JUDGE_VERSION, SIZE_RANGE
 from ..training.runs import HIERARCHIES, layer_dirs, layer_names, train_run, write_hierarchy_manifest
 from .dagger import dagger
-from .evaluate import condition_key, demonstration_failure, evaluate, rejudge
+from .evaluate import TRIAL_MARGIN_TEXTS, condition_key, demonstration_failure, evaluate, rejudge
 from .recipes import FOUND_RECIPE, RECIPES, RUN_TIME_ROWS, ExperimentError, Recipe, recipe
 from .select import select_upper
 
@@ -424,13 +424,19 @@ class _TrainJob:
                 "recipe": self.recipe_name, "data": str(self.data), "epochs": _epochs(self.run)}
 
 
-def _worker_init() -> None:
-    """Each worker process: one torch thread, and an end as soon as the experiment's process is gone (killed), so
-    that no layer trains on unseen and a rerun resumes from what was saved."""
+def train_as_a_worker() -> None:
+    """How an experiment's worker processes train (and scripts that retrain their layers): one torch thread, and
+    the memory training frees kept in the heap for its next step."""
     import torch
 
     torch.set_num_threads(1)
     keep_freed_memory()
+
+
+def _worker_init() -> None:
+    """Each worker process trains as a worker, and ends as soon as the experiment's process is gone (killed), so
+    that no layer trains on unseen and a rerun resumes from what was saved."""
+    train_as_a_worker()
     parent = os.getppid()
 
     def watch() -> None:
@@ -826,7 +832,7 @@ def run_experiment(name: str, preset_name: str | Preset, out: Path, seed: int = 
                "machine": _machine(),
                "conditions": {"trained": [f"{c:g}" for c in trained], "held_out": [f"{c:g}" for c in held_out],
                               "key": key},
-               "preset_settings": asdict(preset), "methods": results,
+               "preset_settings": asdict(preset), "methods": results, "judge_version": JUDGE_VERSION,
                "judged_texts": None if judged_texts is None else  # of the texts a file holds
                {"text": experiment.text or "wipe", "deciding": judged_texts, "written": texts_per_file},
                "stage_seconds": timings,
@@ -905,11 +911,14 @@ def _judged_texts(experiment: Experiment, preset: Preset) -> tuple[int, int | No
 
 
 def _evaluated(run: Path, eval_dir: Path, judged_texts: int | None = None, task: dict | None = None) -> dict | None:
-    """The evaluation already in eval_dir, if it was judged on these texts (None: every text); one judged by another
-    version of the judge (none written: version 1) is judged again from its saved traces."""
+    """The evaluation already in eval_dir, if it was judged on these texts (None: every text) and its trials ran as
+    long as they run now (TRIAL_MARGIN_TEXTS; whole-file trials had no margin before session 38); one judged by
+    another version of the judge (none written: version 1) is judged again from its saved traces."""
     path = eval_dir / "eval_info.json"
     info = json.loads(path.read_text()) if path.exists() else None
     if info is None or info.get("judged_texts") != judged_texts:
+        return None
+    if info.get("trial_margin_texts", 0.0 if judged_texts is None else TRIAL_MARGIN_TEXTS) != TRIAL_MARGIN_TEXTS:
         return None
     return info if info.get("judge_version", 1) == JUDGE_VERSION else rejudge(run, eval_dir, task)
 
@@ -1061,7 +1070,8 @@ def report_markdown(s: dict) -> str:
              "## Success rate per condition", "",
              f"Held-out conditions are marked *. Each cell: the share of judged trials that succeed ({trials} perturbed "
              f"trial{'' if trials == 1 else 's'} per condition at each selected checkpoint, at most "
-             f"{s['preset_settings']['selection']}: the epochs in the last column)." + _judged_sentence(s), "",
+             f"{s['preset_settings']['selection']}: the epochs in the last column); judge version "
+             f"{s.get('judge_version', 1)} (`tasks/`)." + _judged_sentence(s), "",
              "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) +
              " | checkpoints | verdict (the paper's rule) |",
              "|---|" + "---|" * (len(cols) + 2)]
@@ -1088,7 +1098,8 @@ def report_markdown(s: dict) -> str:
                   "|---|" + "---|" * len(cols)]
         for key, r in s["methods"].items():
             sizes = r.get("letter_size", {})
-            lines.append(f"| {_label(key)} | " + " | ".join("-" if c not in sizes else f"{sizes[c]:.2f}x" for c in cols) + " |")
+            cells = ("-" if c not in sizes else f"{sizes[c]:.2f}x" for c in cols)
+            lines.append(f"| {_label(key)} | " + " | ".join(cells) + " |")
     lines += ["", "## Training time", "",
               "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
               "|---|---|---|---|---|"]

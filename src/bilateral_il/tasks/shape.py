@@ -56,9 +56,9 @@ def best_fit(ink: np.ndarray, template: np.ndarray) -> Fit:
     tree = cKDTree(template)
     c = ink.mean(0)
     x0 = np.array([*(template.mean(0) - c), 0.0])  # offset, log size
-    res = minimize(lambda x: hausdorff(Fit(x[:2], np.exp(x[2]), c).apply(ink), template, tree), x0, method="Nelder-Mead",
-                   options={"xatol": 1e-5, "fatol": 1e-6,
-                            "initial_simplex": x0 + np.array([[0, 0, 0], [2e-3, 0, 0], [0, 2e-3, 0], [0, 0, 0.05]])})
+    simplex = x0 + np.array([[0, 0, 0], [2e-3, 0, 0], [0, 2e-3, 0], [0, 0, 0.05]])  # 2 mm, 5 % of size
+    res = minimize(lambda x: hausdorff(Fit(x[:2], np.exp(x[2]), c).apply(ink), template, tree), x0,
+                   method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-6, "initial_simplex": simplex})
     return Fit(np.asarray(res.x[:2]), float(np.exp(res.x[2])), c, float(res.fun))
 
 

@@ -40,8 +40,9 @@ letter's size (spec §8.1 point 3 asks ±20 %), or for strokes so short that tho
 HAUSDORFF_MAX_MM shorter and STROKE_EXTRA_MM longer. Shorter means part of the stroke is missing. Longer is allowed
 more, because this rig's pen skids at both ends of a stroke as it lands and lifts (the 4ch position loop is a
 joint-space stiffness, spec §12 point 6): B's strokes reach 133 %, and the 111 bars of A (12 mm) in 93 randomised
-ABC demonstration files are a median 3.6 mm and at most 9.8 mm longer (judge version 1 allowed 4.8 mm there). The Hausdorff bound keeps the extra ink on the letter; a stroke broken in two, or a missing bump, still
-fails (segments, Hausdorff)."""
+ABC demonstration files are a median 3.6 mm and at most 9.8 mm longer (judge version 1 allowed 4.8 mm there).
+The Hausdorff bound keeps the extra ink on the letter; a stroke broken in two, or a missing bump, still fails
+(segments, Hausdorff)."""
 LENGTH_GATE_M = 0.001
 """Ink length is measured over points at least 1 mm apart, so that the pen's sub-millimetre jitter while it presses
 at a stroke's ends does not count as length."""
@@ -76,9 +77,10 @@ class LetterJudgement:
 
 
 def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list[tuple[str, list[np.ndarray]]],
-                  dt_s: float = 1e-3) -> list[LetterJudgement]:
+                  dt_s: float = 1e-3, extra_allowed: bool = False) -> list[LetterJudgement]:
     """ink_uvw (T, 3): the follower's tip in surface coordinates (u, v on the paper, w off it) [m] (or (T, 2));
-    letters: (character, template strokes in m) in writing order."""
+    letters: (character, template strokes in m) in writing order. Pen-down segments after the last letter fail it,
+    unless `extra_allowed` (what is written after the judged task)."""
     runs = contact_runs(normal_force_n, dt_s, ink_uvw)
     ink_uv = ink_uvw[:, :2]
     out, next_run = [], 0
@@ -96,8 +98,8 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
             j.centroid_mm = tuple(float(x) for x in fit.centroid * 1000)
             j.size = fit.size
             j.hausdorff_mm = 1000 * fit.distance
-            shifted = [fit.apply(p) for p in pieces]
-            for k, (piece, stroke) in enumerate(zip(shifted, strokes)):
+            fitted = [fit.apply(p) for p in pieces]
+            for k, (piece, stroke) in enumerate(zip(fitted, strokes)):
                 ink_m, template_m = path_length(gate(piece, LENGTH_GATE_M)), path_length(stroke)
                 ratio = ink_m / template_m
                 j.length_ratios.append(round(ratio, 3))
@@ -106,14 +108,16 @@ def judge_letters(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
                 if not -short_m <= ink_m - template_m <= long_m:
                     j.reasons.append(f"stroke {k + 1}: ink length {100 * ratio:.0f} % of the template's")
             if len(mine) == len(strokes):
-                j.frechet_mm = 1000 * max(frechet(resample(p, 0.001), resample(s, 0.001)) for p, s in zip(shifted, strokes))
+                j.frechet_mm = 1000 * max(frechet(resample(p, 0.001), resample(s, 0.001)) for p, s in zip(fitted, strokes))
             if not SIZE_RANGE[0] <= j.size <= SIZE_RANGE[1]:
-                j.reasons.append(f"drawn at {j.size:.2f}x the template's size, outside {SIZE_RANGE[0]}-{SIZE_RANGE[1]}x")
+                j.reasons.append(f"drawn at {j.size:.2f}x the template's size, outside "
+                                 f"{SIZE_RANGE[0]}-{SIZE_RANGE[1]}x")
             if j.hausdorff_mm > HAUSDORFF_MAX_MM:
-                j.reasons.append(f"Hausdorff {j.hausdorff_mm:.2f} mm after translation and size > {HAUSDORFF_MAX_MM} mm")
+                j.reasons.append(f"Hausdorff {j.hausdorff_mm:.2f} mm after translation and size > "
+                                 f"{HAUSDORFF_MAX_MM} mm")
         j.success = not j.reasons
         out.append(j)
-    if next_run < len(runs):
+    if next_run < len(runs) and not extra_allowed:
         out[-1].reasons.append(f"{len(runs) - next_run} extra pen-down segments after the last letter")
         out[-1].success = False
     return out
@@ -123,9 +127,9 @@ PLACE_TOLERANCE_MM = 5.0
 """Letters keep their places: any two letters' inks lie from each other as their templates do at the text's size
 (place_error_mm), within this much. Each letter is fitted on its own, so without this a text written as letters
 piled on one spot would pass. The operator writes the whole text larger or smaller (spec §7.3), places too, so the
-layout is compared at its own spacing (bounded by SIZE_RANGE): of 102 randomised ABC and XYZ demonstration files,
-in those that pass any two letters lie within 2.9 mm of it from each other (median 1.5 mm), at 0.88-1.09x spacing. Compared at size 1, as judge version
-1 did, 14 of them were out of place."""
+layout is compared at its own spacing (bounded by SIZE_RANGE): in the randomised ABC and XYZ demonstration files
+that pass (99 of 102) any two letters lie within 2.9 mm of it from each other (median 1.5 mm), at 0.88-1.09x
+spacing. Compared at size 1, as judge version 1 did, 14 of the 102 were out of place."""
 MEAN_FORCE_RANGE_N = (0.2, 1.5)
 """Mean pen force while in contact (spec §8.1 point 2): enough to leave ink, below what tears paper."""
 MAX_FORCE_N = 3.0
@@ -157,12 +161,12 @@ def judge_writing(ink_uvw: np.ndarray, normal_force_n: np.ndarray, letters: list
     so many letters decide success and count in letters_ok (the paper's ABC task is one ABC, where the templates
     are a file's three); the others are judged too, in `letters`. The force is judged up to the end of the deciding
     letters' last pen-down segment (the whole run without deciding letters, or when none was written): what a
-    trial writes after its task does not decide it."""
+    trial writes after its task does not decide it, nor do pen-down segments after the last letter then."""
     from .ink import INK_FORCE_N  # noqa: PLC0415
 
     if deciding_letters is not None and not 1 <= deciding_letters <= len(letters):
         raise ValueError(f"deciding_letters {deciding_letters}: expected 1 to the {len(letters)} letters of the run")
-    every = judge_letters(ink_uvw, normal_force_n, letters, dt_s)
+    every = judge_letters(ink_uvw, normal_force_n, letters, dt_s, extra_allowed=deciding_letters is not None)
     deciding = every[:deciding_letters]
     stop = max((j.stop_tick for j in deciding if j.stop_tick is not None), default=None)
     if deciding_letters is not None and stop is not None:
