@@ -132,8 +132,10 @@ def test_passing_only_records_a_failed_demonstration_again(dataset, tmp_path, mo
     tasks = [Task("write", "L", 1, paper_height_mm=h) for h in (40, 50)]
     plain = load_dataset(dataset)  # the same request without the check
     assert [demonstration_failure(e) for e in plain] == [None, None]  # a recorded L passes
-    bent = plain[0]
-    bent.meta["strokes_m"] = [(1.5 * np.array(s)).tolist() for s in bent.meta["strokes_m"]]  # other strokes meant
+    bent, meant = plain[0], plain[0].meta["strokes_m"]
+    bent.meta["strokes_m"] = [(1.5 * np.array(s)).tolist() for s in meant]  # a larger L meant: drawn too small
+    assert "template's size" in demonstration_failure(bent)
+    bent.meta["strokes_m"] = [(np.array(s) * [-1.0, 1.0]).tolist() for s in meant]  # a mirrored L meant
     assert "Hausdorff" in demonstration_failure(bent)
 
     reject_first = lambda ep: "no" if ep.meta["seed"] == {"seed": 0, "episode": 0, "attempt": 0} else None  # noqa: E731
