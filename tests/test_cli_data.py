@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from bilateral_il.cli import main
+from bilateral_il.tasks import SIZE_RANGE
 
 TUE = Path(__file__).resolve().parent / "fixtures" / "tue-1dof-bilateral"  # a copy of ../shared/data (MIT)
 
@@ -165,7 +166,8 @@ def test_dataset_judge_counts_passing_demonstrations(dataset, tmp_path, capsys):
     verdicts = json.loads(capsys.readouterr().out)
     assert {k: (v["demonstrations"], v["passing"], v["failing"]) for k, v in verdicts.items()} == \
         {"40": (1, 1, []), "50": (1, 1, [])}
-    assert all(0 < v["median_hausdorff_mm"] < 3.5 for v in verdicts.values())
+    assert all(0 < v["median_hausdorff_mm"] <= v["max_hausdorff_mm"] < 3.5 for v in verdicts.values())
+    assert all(SIZE_RANGE[0] < v["size_range"][0] <= v["size_range"][1] < SIZE_RANGE[1] for v in verdicts.values())
     assert main(["dataset", "judge", str(dataset), "--nominal"]) == 0  # the template a policy's trials meet
     assert set(json.loads(capsys.readouterr().out)) == {"40", "50"}
     assert main(["dataset", "judge", str(dataset), "--leader"]) == 0  # the leader's path: no tracking error in it

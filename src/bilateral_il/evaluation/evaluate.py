@@ -89,22 +89,28 @@ def demonstration_failure(episode) -> str | None:
 
 
 def judge_demonstrations(episodes: list, nominal: bool = False, leader: bool = False) -> dict:
-    """`bil dataset judge`: per condition, how many demonstrations pass, their letters' median Hausdorff (writing)
-    and each failure's reasons (`leader`: of the leader's path, see demonstration_verdict)."""
+    """`bil dataset judge`: per condition, how many demonstrations pass, their letters' median and largest Hausdorff
+    and range of sizes (writing), and each failure's reasons (`leader`: of the leader's path, see
+    demonstration_verdict)."""
     out: dict = {}
     for i, episode in enumerate(episodes):
         verdict = demonstration_verdict(episode, nominal, leader)
         row = out.setdefault(condition_key(episode.meta["condition"]), {"demonstrations": 0, "passing": 0,
-                                                                         "hausdorff_mm": [], "failing": []})
+                                                                         "hausdorff_mm": [], "size": [], "failing": []})
         row["demonstrations"] += 1
         row["passing"] += verdict["success"]
-        row["hausdorff_mm"] += [letter["hausdorff_mm"] for letter in verdict.get("letters", [])]
+        fitted = [letter for letter in verdict.get("letters", []) if letter["size"]]  # letters with ink
+        row["hausdorff_mm"] += [letter["hausdorff_mm"] for letter in fitted]
+        row["size"] += [letter["size"] for letter in fitted]
         if not verdict["success"]:
             row["failing"].append({"episode": i, "reasons": verdict["reasons"]})
     for row in out.values():
-        hausdorff = row.pop("hausdorff_mm")
+        hausdorff, size = row.pop("hausdorff_mm"), row.pop("size")
         if hausdorff:
             row["median_hausdorff_mm"] = round(float(np.median(hausdorff)), 2)
+            row["max_hausdorff_mm"] = round(float(np.max(hausdorff)), 2)
+        if size:
+            row["size_range"] = [round(float(np.min(size)), 3), round(float(np.max(size)), 3)]
     return out
 
 
