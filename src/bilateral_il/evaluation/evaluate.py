@@ -43,11 +43,15 @@ def condition_key(condition: dict) -> str:
     return f"{next(iter(condition.values())):g}"
 
 
+def _stroke_counts(task: Task) -> list[tuple[str, int]]:
+    """Each letter a writing task writes, in order, with its number of strokes."""
+    return [(c, len(s)) for c, s in writing_letters(task.text, task.repetitions, OperatorStyle())]
+
+
 def letters_of(task: Task, strokes: list[np.ndarray]) -> list[tuple[str, list[np.ndarray]]]:
     """Group a writing task's template strokes by letter, in writing order."""
-    counts = [(c, len(s)) for c, s in writing_letters(task.text, task.repetitions, OperatorStyle())]
     out, i = [], 0
-    for c, n in counts:
+    for c, n in _stroke_counts(task):
         out.append((c, strokes[i:i + n]))
         i += n
     return out
@@ -261,7 +265,7 @@ def rejudge(run: Path, out: Path, task: dict | None = None) -> dict:
                               "again instead")
         arrays, strokes = _read_trace(path)
         performed = trial_task(info, entry["condition"])
-        if performed.kind == "write" and len(strokes) != _stroke_count(performed):
+        if performed.kind == "write" and len(strokes) != sum(n for _, n in _stroke_counts(performed)):
             raise PolicyError(f"{path}: its {len(strokes)} template strokes are not those of {performed.text!r} "
                               f"written {performed.repetitions} times; an evaluation of another text than the run's "
                               "(bil experiment write-xyz) is judged again by its experiment")
@@ -275,10 +279,6 @@ def rejudge(run: Path, out: Path, task: dict | None = None) -> dict:
         {"task": task, "trials": trials, "judge_version": JUDGE_VERSION}
     write_json(out / "eval_info.json", result)
     return result
-
-
-def _stroke_count(task: Task) -> int:
-    return sum(len(strokes) for _, strokes in writing_letters(task.text, task.repetitions, OperatorStyle()))
 
 
 def _summary(per_episode: list[dict], conditions: list[dict], checkpoints: list) -> dict:

@@ -1084,22 +1084,17 @@ def report_markdown(s: dict) -> str:
     if any(_label(key) != key for key in s["methods"]):
         lines += ["", f"R: the recipe found in closed loop (docs/closed-loop.md), `{FOUND_RECIPE}`; "
                   "results.json's keys spell it out."]
-    if any(r.get("letter_success_rate") for r in s["methods"].values()):
-        lines += ["", "Share of letters the judge passed (each judged on its own), per condition:", "",
-                  "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |",
-                  "|---|" + "---|" * len(cols)]
-        for key, r in s["methods"].items():
-            lines.append(f"| {_label(key)} | "
-                         + " | ".join(_pct(r.get("letter_success_rate", {}).get(c)) for c in cols) + " |")
-    if any(r.get("letter_size") for r in s["methods"].values()):
-        lines += ["", f"The letters' median size against the template's, per condition (the judge fits each letter's "
-                  f"size and passes {SIZE_RANGE[0]}-{SIZE_RANGE[1]}x):",
-                  "", "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |",
-                  "|---|" + "---|" * len(cols)]
-        for key, r in s["methods"].items():
-            sizes = r.get("letter_size", {})
-            cells = ("-" if c not in sizes else f"{sizes[c]:.2f}x" for c in cols)
-            lines.append(f"| {_label(key)} | " + " | ".join(cells) + " |")
+    header = "| method | " + " | ".join(f"{c} {unit}{'*' if c in held else ''}" for c in cols) + " |"
+    per_letter = (("letter_success_rate", "Share of letters the judge passed (each judged on its own), per condition:",
+                   lambda rates, c: _pct(rates.get(c))),
+                  ("letter_size", f"The letters' median size against the template's, per condition (the judge fits "
+                   f"each letter's size and passes {SIZE_RANGE[0]}-{SIZE_RANGE[1]}x):",
+                   lambda sizes, c: "-" if c not in sizes else f"{sizes[c]:.2f}x"))
+    for field_name, title, cell in per_letter:
+        if any(r.get(field_name) for r in s["methods"].values()):
+            lines += ["", title, "", header, "|---|" + "---|" * len(cols)]
+            lines += [f"| {_label(key)} | " + " | ".join(cell(r.get(field_name, {}), c) for c in cols) + " |"
+                      for key, r in s["methods"].items()]
     lines += ["", "## Training time", "",
               "| method | train time (s, this machine) | epochs trained / planned | val loss | hold-last-state val loss |",
               "|---|---|---|---|---|"]
